@@ -1,0 +1,3 @@
+from grasp_studio.cli import main
+
+main()

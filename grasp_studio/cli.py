@@ -1,0 +1,40 @@
+"""The ``grasp-studio`` command: one subcommand per job, each a thin wrapper of the stages."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from grasp_studio.errors import GraspStudioError
+
+
+def _commands() -> dict[str, Callable[..., Any]]:
+    from grasp_studio.commands import learning
+
+    return {
+        "train": learning.train,
+        "eval": learning.eval_,
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Entry point. Bare ``grasp-studio`` starts the browser studio."""
+    import tyro
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    commands = _commands()
+    if not args and "app" in commands:
+        args = ["app"]
+    try:
+        tyro.extras.subcommand_cli_from_dict(commands, prog="grasp-studio", args=args)
+    except GraspStudioError as error:
+        print(f"error: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
+    except FileNotFoundError as error:
+        print(f"error: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+if __name__ == "__main__":
+    main()

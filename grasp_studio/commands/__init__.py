@@ -1,0 +1,1 @@
+"""Command-line entry points: thin wiring of the stages, one module per area."""

@@ -1,0 +1,148 @@
+"""``grasp-studio train`` and ``grasp-studio eval``."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Literal
+
+from grasp_studio.errors import GraspStudioError
+
+DEFAULT_DATA = Path("../shared/data/pc-3d-grasp-ds/pc-3d-grasp-ds-dev.zip")
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "resunet.safetensors"
+
+
+def train(
+    *,
+    arch: Literal["resunet", "unet", "encdec"] = "resunet",
+    data: Path = DEFAULT_DATA,
+    out: Path = Path("checkpoints/resunet"),
+    epochs: int = 60,
+    batch_size: int = 16,
+    base_width: int = 16,
+    seed: int = 0,
+    device: str = "auto",
+    precision: Literal["auto", "fp32", "bf16"] = "auto",
+    threads: int = 0,
+    max_minutes: float = 0.0,
+    resume: bool = False,
+    limit_models: int = 0,
+) -> None:
+    """Train a network with the paper's recipe (RMSprop, plateau decay, BCE, batch 16).
+
+    Args:
+        arch: Network: resunet, unet or encdec.
+        data: The paper's dataset.zip (or a folder in its layout).
+        out: Output stem: writes OUT.safetensors (best), OUT.log.csv and OUT.state.pt.
+        epochs: Epochs to train (with --resume: the total to reach).
+        batch_size: Samples per step (paper: 16).
+        base_width: Channels of the first stage.
+        seed: Split, augmentation and initialisation seed.
+        device: auto, cpu or cuda.
+        precision: auto uses bf16 autocast where the hardware supports it.
+        threads: Torch CPU threads (0: all cores).
+        max_minutes: Stop after the epoch that passes this wall-clock budget (0: none).
+        resume: Continue from OUT.state.pt.
+        limit_models: Use only the first N models of each category (0: all); for quick checks.
+    """
+    import numpy as np
+    from tqdm import tqdm
+
+    from grasp_studio.dataset import load_dataset
+    from grasp_studio.evaluation import evaluate
+    from grasp_studio.predict import Predictor
+    from grasp_studio.training import Trainer, TrainConfig
+
+    dataset = load_dataset(data)
+    if limit_models > 0:
+        names = np.asarray(dataset.categories)
+        keep = np.concatenate([np.flatnonzero(names == c)[:limit_models] for c in dataset.category_names])
+        # A different set of models is different training data: give it its own hash.
+        dataset = dataclasses.replace(
+            dataset.subset(np.sort(keep)), sha256=f"{dataset.sha256}-first{limit_models}"
+        )
+    config = TrainConfig(
+        architecture=arch, epochs=epochs, batch_size=batch_size, base_width=base_width,
+        seed=seed, device=device, precision=precision, threads=threads, max_minutes=max_minutes,
+    )
+    bar = tqdm(total=epochs, desc=f"train {arch}", unit="epoch", file=sys.stderr)
+
+    def report(record) -> None:  # noqa: ANN001 - EpochRecord
+        bar.n = record.epoch
+        bar.set_postfix(loss=f"{record.train_loss:.4f}", val_iou=f"{record.val_iou:.3f}",
+                        lr=f"{record.learning_rate:.1e}", s=f"{record.seconds:.0f}")
+        bar.refresh()
+
+    trainer = Trainer(dataset, config, out, progress=report)
+    if resume:
+        trainer.resume()
+        bar.n = trainer.epoch
+    trainer.run()
+    bar.close()
+    checkpoint = trainer.paths["checkpoint"]
+    if trainer.best_epoch == 0:
+        raise GraspStudioError("no epoch finished: no checkpoint written")
+    # Record the IoU of the best weights on the untouched validation and test models.
+    predictor = Predictor.from_checkpoint(checkpoint, device=device, precision=precision)
+    info = predictor.info
+    for split_name in ("train", "val", "test"):
+        result = evaluate(predictor, dataset.subset(trainer.split.indices(split_name)))
+        info.metrics[f"{split_name}_mean_iou"] = result.mean_iou
+        info.metrics[f"{split_name}_masked_mean_iou"] = result.masked_mean_iou
+    from grasp_studio.checkpoints import save_checkpoint
+
+    save_checkpoint(checkpoint, predictor.model, info)
+    print(json.dumps({"checkpoint": str(checkpoint), **info.metrics}, indent=2))
+
+
+def eval_(
+    *,
+    checkpoint: Path = DEFAULT_CHECKPOINT,
+    data: Path = DEFAULT_DATA,
+    split: Literal["test", "val", "train", "all"] = "test",
+    threshold: float = 0.5,
+    device: str = "auto",
+    precision: Literal["auto", "fp32", "bf16"] = "auto",
+    json_output: bool = False,
+) -> None:
+    """Evaluate a checkpoint: IoU of the graspable class per object, category and overall.
+
+    Args:
+        checkpoint: A .safetensors checkpoint.
+        data: A file or folder in the paper's dataset layout.
+        split: Which models: the checkpoint's recorded train/val/test split, or all of them
+            (use all for any other file in the same format).
+        threshold: Probability above which a voxel counts as graspable.
+        device: auto, cpu or cuda.
+        precision: auto uses bf16 autocast where the hardware supports it.
+        json_output: Print one JSON object instead of a table.
+    """
+    from grasp_studio.dataset import Split, load_dataset
+    from grasp_studio.evaluation import evaluate
+    from grasp_studio.predict import Predictor
+
+    predictor = Predictor.from_checkpoint(checkpoint, device=device, precision=precision)
+    dataset = load_dataset(data)
+    if split != "all":
+        if predictor.info.split is None:
+            raise GraspStudioError(f"{checkpoint}: no split recorded; use --split all")
+        if predictor.info.data_sha256 != dataset.sha256:
+            raise GraspStudioError(
+                f"{data} is not the data {checkpoint} was trained on (hash differs); "
+                "its train/val/test split does not apply: use --split all"
+            )
+        dataset = dataset.subset(Split.from_dict(predictor.info.split).indices(split))
+    tick = time.perf_counter()
+    result = evaluate(predictor, dataset, threshold=threshold)
+    seconds = time.perf_counter() - tick
+    if json_output:
+        print(json.dumps(result.to_json()))
+        return
+    print(f"{predictor.architecture} on {data} ({split}, {result.n_models} models, {seconds:.1f} s)")
+    print(f"{'category':<12}{'IoU':>8}{'masked':>9}")
+    for name, value in result.per_category.items():
+        print(f"{name:<12}{value:>8.3f}{result.masked_per_category[name]:>9.3f}")
+    print(f"{'mean':<12}{result.mean_iou:>8.3f}{result.masked_mean_iou:>9.3f}")

@@ -1,0 +1,297 @@
+"""The paper's grasp-affordance dataset: loading, validation, split and augmentation.
+
+Layout (the published ``dataset.zip`` of github.com/yikun-li/pc-3d-grasp-ds, or a folder)::
+
+    dataset/{category}_point_cloud_models.npy            (N, 32, 32, 32), 1 = occupied
+    dataset/{category}_point_cloud_grasp_affordance.npy  (N, 32, 32, 32), 1 = graspable
+
+Every category found is used. Files are checked up front, so that a malformed file is reported
+by name instead of failing deep inside training.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from grasp_studio.errors import GraspStudioError
+from grasp_studio.voxelize import GRID_RESOLUTION, grid_transform_for, voxelize_points
+
+MODELS_SUFFIX = "_point_cloud_models.npy"
+LABELS_SUFFIX = "_point_cloud_grasp_affordance.npy"
+
+
+class DatasetError(GraspStudioError):
+    """A dataset file is missing, malformed or inconsistent; the message names the file."""
+
+
+@dataclass(frozen=True)
+class GraspDataset:
+    """All models of a dataset file set, as boolean grids.
+
+    Attributes:
+        occupancy: (N, R, R, R) bool.
+        graspable: (N, R, R, R) bool, a subset of ``occupancy``.
+        categories: Category name per model, length N.
+        source: Where it was read from.
+        sha256: Hash of the grids (category order, occupancy then labels): identifies the
+            training data in a checkpoint.
+    """
+
+    occupancy: np.ndarray
+    graspable: np.ndarray
+    categories: tuple[str, ...]
+    source: str
+    sha256: str
+
+    def __len__(self) -> int:
+        return len(self.categories)
+
+    @property
+    def category_names(self) -> list[str]:
+        """Sorted distinct category names."""
+        return sorted(set(self.categories))
+
+    def subset(self, indices: np.ndarray | list[int]) -> GraspDataset:
+        """The models at ``indices`` (same source and hash)."""
+        indices = np.asarray(indices, dtype=np.int64)
+        return GraspDataset(
+            occupancy=self.occupancy[indices],
+            graspable=self.graspable[indices],
+            categories=tuple(self.categories[i] for i in indices),
+            source=self.source,
+            sha256=self.sha256,
+        )
+
+
+def _read_members(path: Path) -> dict[str, bytes | Path]:
+    """Map file name → content (zip) or path (folder) for every .npy in the dataset."""
+    if not path.exists():
+        raise DatasetError(f"{path}: no such file or folder")
+    if path.is_dir():
+        return {p.name: p for p in sorted(path.rglob("*.npy"))}
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return {
+                Path(name).name: archive.read(name)
+                for name in archive.namelist()
+                if name.endswith(".npy") and not name.startswith("__MACOSX")
+            }
+    except zipfile.BadZipFile as error:
+        raise DatasetError(f"{path}: not a zip file or a folder ({error})") from None
+
+
+def _load_array(name: str, content: bytes | Path) -> np.ndarray:
+    try:
+        source = io.BytesIO(content) if isinstance(content, bytes) else content
+        array = np.load(source, allow_pickle=False)
+    except Exception as error:  # numpy raises several types for a damaged file
+        raise DatasetError(f"{name}: cannot be read as a .npy array ({error})") from None
+    r = GRID_RESOLUTION
+    if array.ndim != 4 or array.shape[1:] != (r, r, r):
+        raise DatasetError(f"{name}: expected shape (N, {r}, {r}, {r}), got {array.shape}")
+    if not np.issubdtype(array.dtype, np.number) and array.dtype != bool:
+        raise DatasetError(f"{name}: expected a numeric array, got dtype {array.dtype}")
+    values = np.unique(array)
+    if not np.isin(values, (0, 1)).all():
+        shown = ", ".join(f"{v:g}" for v in values[~np.isin(values, (0, 1))][:3])
+        raise DatasetError(f"{name}: values must be 0 or 1, found {shown}")
+    return array.astype(bool)
+
+
+def load_dataset(path: str | Path) -> GraspDataset:
+    """Read the paper's dataset from a zip file or a folder.
+
+    Args:
+        path: ``dataset.zip`` (or any zip holding the ``.npy`` pairs), or a folder.
+
+    Raises:
+        DatasetError: missing partner file, wrong shape, non-binary values, or graspable voxels
+            outside the occupied ones; the message names the file.
+    """
+    path = Path(path)
+    members = _read_members(path)
+    categories = sorted(
+        name[: -len(MODELS_SUFFIX)] for name in members if name.endswith(MODELS_SUFFIX)
+    )
+    label_categories = {
+        name[: -len(LABELS_SUFFIX)] for name in members if name.endswith(LABELS_SUFFIX)
+    }
+    for orphan in sorted(label_categories - set(categories)):
+        raise DatasetError(f"{orphan}{LABELS_SUFFIX}: its partner {orphan}{MODELS_SUFFIX} is missing")
+    if not categories:
+        raise DatasetError(f"{path}: no *{MODELS_SUFFIX} files found")
+    occupancy_parts, label_parts, names = [], [], []
+    digest = hashlib.sha256()
+    for category in categories:
+        models_name, labels_name = category + MODELS_SUFFIX, category + LABELS_SUFFIX
+        if labels_name not in members:
+            raise DatasetError(f"{models_name}: its partner {labels_name} is missing")
+        occupancy = _load_array(models_name, members[models_name])
+        labels = _load_array(labels_name, members[labels_name])
+        if len(occupancy) != len(labels):
+            raise DatasetError(
+                f"{labels_name}: {len(labels)} models, but {models_name} has {len(occupancy)}"
+            )
+        outside = labels & ~occupancy
+        if outside.any():
+            model = int(np.argwhere(outside.reshape(len(labels), -1).any(axis=1))[0, 0])
+            raise DatasetError(
+                f"{labels_name}: model {model} has {int(outside[model].sum())} graspable voxel(s) "
+                "outside the occupied ones"
+            )
+        digest.update(category.encode())
+        digest.update(np.packbits(occupancy).tobytes())
+        digest.update(np.packbits(labels).tobytes())
+        occupancy_parts.append(occupancy)
+        label_parts.append(labels)
+        names.extend([category] * len(occupancy))
+    return GraspDataset(
+        occupancy=np.concatenate(occupancy_parts),
+        graspable=np.concatenate(label_parts),
+        categories=tuple(names),
+        source=str(path),
+        sha256=digest.hexdigest(),
+    )
+
+
+@dataclass(frozen=True)
+class Split:
+    """Model indices of each part; a model and all its augmented copies stay in one part."""
+
+    train: np.ndarray
+    val: np.ndarray
+    test: np.ndarray
+    seed: int
+    fractions: tuple[float, float, float] = field(default=(0.7, 0.15, 0.15))
+
+    def indices(self, name: str) -> np.ndarray:
+        """Indices of ``train``, ``val``, ``test`` or ``all``."""
+        if name == "all":
+            return np.sort(np.concatenate([self.train, self.val, self.test]))
+        if name not in ("train", "val", "test"):
+            raise ValueError(f"unknown split {name!r}; choose train, val, test or all")
+        return getattr(self, name)
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-friendly form (stored in checkpoints)."""
+        return {
+            "seed": self.seed,
+            "fractions": list(self.fractions),
+            "train": self.train.tolist(),
+            "val": self.val.tolist(),
+            "test": self.test.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Split:
+        """Inverse of :meth:`to_dict`."""
+        return cls(
+            train=np.asarray(data["train"], dtype=np.int64),
+            val=np.asarray(data["val"], dtype=np.int64),
+            test=np.asarray(data["test"], dtype=np.int64),
+            seed=int(data["seed"]),
+            fractions=tuple(data["fractions"]),  # type: ignore[arg-type]
+        )
+
+
+def split_by_model(
+    categories: tuple[str, ...] | list[str],
+    *,
+    seed: int = 0,
+    fractions: tuple[float, float, float] = (0.7, 0.15, 0.15),
+) -> Split:
+    """Seeded split of model indices, stratified per category.
+
+    Each category is shuffled and cut by ``fractions`` (train, val, test); every category with
+    at least three models gets at least one validation and one test model.
+    """
+    if not np.isclose(sum(fractions), 1.0) or min(fractions) < 0:
+        raise ValueError(f"split fractions must be non-negative and sum to 1, got {fractions}")
+    rng = np.random.default_rng(seed)
+    parts: dict[str, list[int]] = {"train": [], "val": [], "test": []}
+    names = np.asarray(categories)
+    for category in sorted(set(categories)):
+        members = np.flatnonzero(names == category)
+        rng.shuffle(members)
+        n = len(members)
+        n_val = int(round(fractions[1] * n))
+        n_test = int(round(fractions[2] * n))
+        if n >= 3:
+            n_val, n_test = max(n_val, 1), max(n_test, 1)
+        parts["test"].extend(members[:n_test].tolist())
+        parts["val"].extend(members[n_test : n_test + n_val].tolist())
+        parts["train"].extend(members[n_test + n_val :].tolist())
+    return Split(
+        train=np.sort(np.asarray(parts["train"], dtype=np.int64)),
+        val=np.sort(np.asarray(parts["val"], dtype=np.int64)),
+        test=np.sort(np.asarray(parts["test"], dtype=np.int64)),
+        seed=seed,
+        fractions=fractions,
+    )
+
+
+def dihedral_transform(grid: np.ndarray, element: int) -> np.ndarray:
+    """One of the 8 top-view symmetries of the paper's augmentation.
+
+    ``element`` 0-3 rotate about z by 0/90/180/270°, 4-7 do the same after a horizontal
+    flip (x mirrored); the paper's vertical flip is element 6 (a horizontal flip and 180°).
+    """
+    if not 0 <= element < 8:
+        raise ValueError(f"dihedral element must be 0..7, got {element}")
+    out = grid[::-1] if element >= 4 else grid
+    return np.rot90(out, k=element % 4, axes=(0, 1))
+
+
+def rotate_grids_about_z(
+    occupancy: np.ndarray,
+    graspable: np.ndarray,
+    angle: float,
+    *,
+    rng: np.random.Generator | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rotate a model by an arbitrary yaw: voxel centres → points, rotate, voxelize again.
+
+    Each occupied voxel contributes 8 points (a 2×2×2 sub-grid) so that the rotated shell has no
+    holes. The re-voxelization uses the paper's shift-and-resize on the rotated points, exactly
+    what happens to an object seen at that yaw in the simulator; labels follow with the same
+    transform, so they stay inside the occupied voxels.
+    """
+    r = occupancy.shape[0]
+    offsets = (np.stack(np.meshgrid(*[[0.25, 0.75]] * 3, indexing="ij"), -1).reshape(-1, 3))
+    occupied = np.argwhere(occupancy)
+    is_graspable = graspable[tuple(occupied.T)]
+    points = (occupied[:, None, :] + offsets[None]).reshape(-1, 3)
+    if rng is not None:  # tiny jitter: avoids aliasing patterns at angles near 45°
+        points = points + rng.uniform(-0.1, 0.1, size=points.shape)
+    labels = np.repeat(is_graspable, len(offsets))
+    c, s = np.cos(angle), np.sin(angle)
+    centre = np.array([r / 2.0, r / 2.0, 0.0])
+    rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    points = (points - centre) @ rotation.T + centre
+    grid = voxelize_points(points, transform=grid_transform_for(points, resolution=r))
+    new_labels = np.zeros(r**3, dtype=bool)
+    new_labels[grid.point_index[labels]] = True
+    return grid.occupancy, new_labels.reshape(r, r, r)
+
+
+def augment(
+    occupancy: np.ndarray,
+    graspable: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    yaw_probability: float = 0.5,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Random augmentation: one of the paper's 8 symmetries, then (sometimes) any yaw."""
+    element = int(rng.integers(8))
+    occupancy = dihedral_transform(occupancy, element)
+    graspable = dihedral_transform(graspable, element)
+    if rng.random() < yaw_probability:
+        angle = float(rng.uniform(0.0, np.pi / 2))
+        occupancy, graspable = rotate_grids_about_z(occupancy, graspable, angle, rng=rng)
+    return np.ascontiguousarray(occupancy), np.ascontiguousarray(graspable)

@@ -1,0 +1,103 @@
+"""IoU of the graspable class, per object, per category and over categories.
+
+As in the paper, IoU is computed per object and then averaged: first within each category,
+then over categories (so that the 40 guitars weigh as much as the 136 chairs). An object whose
+prediction and label are both empty scores 1 (nothing to find, nothing found).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from grasp_studio.dataset import GraspDataset
+from grasp_studio.predict import DEFAULT_THRESHOLD, Predictor
+
+
+def iou_per_object(predicted: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """IoU of boolean grids (B, ...) against (B, ...), one value per object."""
+    predicted = np.asarray(predicted, dtype=bool).reshape(len(predicted), -1)
+    target = np.asarray(target, dtype=bool).reshape(len(target), -1)
+    if predicted.shape != target.shape:
+        raise ValueError(f"shapes differ: {predicted.shape} vs {target.shape}")
+    intersection = (predicted & target).sum(axis=1)
+    union = (predicted | target).sum(axis=1)
+    return np.where(union > 0, intersection / np.maximum(union, 1), 1.0)
+
+
+def mean_over_categories(values: np.ndarray, categories: tuple[str, ...] | list[str]) -> tuple[float, dict[str, float]]:
+    """Per-category means of per-object values, and their unweighted mean."""
+    names = np.asarray(categories)
+    per_category = {c: float(values[names == c].mean()) for c in sorted(set(categories))}
+    return float(np.mean(list(per_category.values()))), per_category
+
+
+@dataclass(frozen=True)
+class EvaluationResult:
+    """IoU of one network on a set of models.
+
+    Attributes:
+        mean_iou: Mean over categories of per-category mean IoU.
+        per_category: Mean IoU per category.
+        masked_mean_iou: Same, with the prediction restricted to occupied voxels.
+        masked_per_category: Per category, restricted to occupied voxels.
+        n_models: Number of models evaluated.
+        per_object: IoU per model (unmasked).
+    """
+
+    mean_iou: float
+    per_category: dict[str, float]
+    masked_mean_iou: float
+    masked_per_category: dict[str, float]
+    n_models: int
+    per_object: np.ndarray
+
+    def to_json(self) -> dict[str, object]:
+        """The ``eval --json`` object."""
+        return {
+            "mean_iou": self.mean_iou,
+            "per_category": self.per_category,
+            "masked_mean_iou": self.masked_mean_iou,
+            "masked_per_category": self.masked_per_category,
+            "n_models": self.n_models,
+        }
+
+
+def evaluate_probabilities(
+    probabilities: np.ndarray,
+    dataset: GraspDataset,
+    *,
+    threshold: float = DEFAULT_THRESHOLD,
+) -> EvaluationResult:
+    """Score predicted probabilities (N, R, R, R) against a dataset's labels."""
+    predicted = probabilities >= threshold
+    per_object = iou_per_object(predicted, dataset.graspable)
+    masked = iou_per_object(predicted & dataset.occupancy, dataset.graspable)
+    mean_iou, per_category = mean_over_categories(per_object, dataset.categories)
+    masked_mean, masked_per_category = mean_over_categories(masked, dataset.categories)
+    return EvaluationResult(
+        mean_iou=mean_iou,
+        per_category=per_category,
+        masked_mean_iou=masked_mean,
+        masked_per_category=masked_per_category,
+        n_models=len(dataset),
+        per_object=per_object,
+    )
+
+
+def evaluate(
+    predictor: Predictor,
+    dataset: GraspDataset,
+    *,
+    threshold: float = DEFAULT_THRESHOLD,
+    batch_size: int = 16,
+) -> EvaluationResult:
+    """Run ``predictor`` on every model of ``dataset`` and score it."""
+    probabilities = np.concatenate(
+        [
+            predictor.predict_batch(dataset.occupancy[start : start + batch_size])
+            for start in range(0, len(dataset), batch_size)
+        ]
+    )
+    return evaluate_probabilities(probabilities, dataset, threshold=threshold)

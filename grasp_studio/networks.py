@@ -1,0 +1,188 @@
+"""The paper's three 3D networks: encoder-decoder, U-Net and Res-U-Net.
+
+All three map a (B, 1, 32, 32, 32) occupancy grid to (B, 1, 32, 32, 32) graspable-voxel logits.
+They share one layout so that the comparison is about the skip connections and the blocks, not
+about size:
+
+* encoder: ``levels`` stages at 32³, 16³, 8³ (then a bottleneck at 4³), each stage a block of
+  3×3×3 conv + batch norm + ReLU, followed by 2×2×2 max-pooling; channels double per stage;
+* decoder: per stage, 2× up-sampling (transposed conv) and a block;
+* head: 1×1×1 conv (+ sigmoid, applied by :meth:`GraspNet.probabilities`).
+
+The differences, as in the paper:
+
+* ``EncoderDecoder``: no connection from encoder to decoder;
+* ``UNet``: each encoder stage's output is concatenated to the decoder stage of the same size;
+* ``ResUNet``: the U-Net with every block made residual (two convs plus an identity / 1×1×1
+  projection shortcut, He et al.).
+
+``forward`` returns logits rather than probabilities: binary cross-entropy on logits is the
+numerically stable form, which matters under bf16 autocast.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+from torch import nn
+
+Architecture = Literal["resunet", "unet", "encdec"]
+ARCHITECTURES: tuple[Architecture, ...] = ("resunet", "unet", "encdec")
+DEFAULT_BASE_WIDTH = 16
+DEFAULT_LEVELS = 3
+
+
+def _conv_bn_relu(in_channels: int, out_channels: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv3d(in_channels, out_channels, kernel_size=3, padding=1, bias=False),
+        nn.BatchNorm3d(out_channels),
+        nn.ReLU(inplace=True),
+    )
+
+
+class PlainBlock(nn.Module):
+    """Two 3×3×3 conv + BN + ReLU layers."""
+
+    def __init__(self, in_channels: int, out_channels: int) -> None:
+        super().__init__()
+        self.layers = nn.Sequential(
+            _conv_bn_relu(in_channels, out_channels), _conv_bn_relu(out_channels, out_channels)
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.layers(x)
+
+
+class ResidualBlock(nn.Module):
+    """conv-BN-ReLU-conv-BN plus a shortcut (identity or 1×1×1 projection), then ReLU."""
+
+    def __init__(self, in_channels: int, out_channels: int) -> None:
+        super().__init__()
+        self.body = nn.Sequential(
+            _conv_bn_relu(in_channels, out_channels),
+            nn.Conv3d(out_channels, out_channels, kernel_size=3, padding=1, bias=False),
+            nn.BatchNorm3d(out_channels),
+        )
+        self.shortcut: nn.Module = (
+            nn.Identity()
+            if in_channels == out_channels
+            else nn.Sequential(
+                nn.Conv3d(in_channels, out_channels, kernel_size=1, bias=False),
+                nn.BatchNorm3d(out_channels),
+            )
+        )
+        self.activation = nn.ReLU(inplace=True)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.activation(self.body(x) + self.shortcut(x))
+
+
+class GraspNet(nn.Module):
+    """Shared encoder/decoder skeleton; subclasses pick the block and the skip connections."""
+
+    architecture: Architecture
+    uses_skips: bool
+    block: type[nn.Module]
+
+    def __init__(self, *, base_width: int = DEFAULT_BASE_WIDTH, levels: int = DEFAULT_LEVELS):
+        super().__init__()
+        if base_width < 1 or levels < 1:
+            raise ValueError("base_width and levels must be positive")
+        self.base_width = base_width
+        self.levels = levels
+        widths = [base_width * 2**i for i in range(levels + 1)]
+        self.encoder = nn.ModuleList()
+        in_channels = 1
+        for width in widths[:-1]:
+            self.encoder.append(self.block(in_channels, width))
+            in_channels = width
+        self.pool = nn.MaxPool3d(2)
+        self.bottleneck = self.block(widths[-2], widths[-1])
+        self.upsample = nn.ModuleList()
+        self.decoder = nn.ModuleList()
+        for level in reversed(range(levels)):
+            self.upsample.append(
+                nn.ConvTranspose3d(widths[level + 1], widths[level], kernel_size=2, stride=2)
+            )
+            decoder_in = widths[level] * (2 if self.uses_skips else 1)
+            self.decoder.append(self.block(decoder_in, widths[level]))
+        self.head = nn.Conv3d(widths[0], 1, kernel_size=1)
+
+    def forward(self, occupancy: torch.Tensor) -> torch.Tensor:
+        """Graspable logits (B, 1, R, R, R) for occupancy (B, 1, R, R, R)."""
+        skips = []
+        x = occupancy
+        for stage in self.encoder:
+            x = stage(x)
+            skips.append(x)
+            x = self.pool(x)
+        x = self.bottleneck(x)
+        for up, stage, skip in zip(self.upsample, self.decoder, reversed(skips), strict=True):
+            x = up(x)
+            if self.uses_skips:
+                x = torch.cat([x, skip], dim=1)
+            x = stage(x)
+        return self.head(x)
+
+    def probabilities(self, occupancy: torch.Tensor) -> torch.Tensor:
+        """Sigmoid of :meth:`forward`: per-voxel probability of being graspable."""
+        return torch.sigmoid(self.forward(occupancy))
+
+
+class EncoderDecoder(GraspNet):
+    """Baseline 1: encoder-decoder without skip connections."""
+
+    architecture = "encdec"
+    uses_skips = False
+    block = PlainBlock
+
+
+class UNet(GraspNet):
+    """Baseline 2: U-Net, encoder stages concatenated into the decoder."""
+
+    architecture = "unet"
+    uses_skips = True
+    block = PlainBlock
+
+
+class ResUNet(GraspNet):
+    """The paper's Res-U-Net: the U-Net with residual blocks."""
+
+    architecture = "resunet"
+    uses_skips = True
+    block = ResidualBlock
+
+
+NETWORKS: dict[Architecture, type[GraspNet]] = {
+    "resunet": ResUNet,
+    "unet": UNet,
+    "encdec": EncoderDecoder,
+}
+
+ARCHITECTURE_NAMES: dict[Architecture, str] = {
+    "resunet": "Res-U-Net",
+    "unet": "U-Net",
+    "encdec": "encoder-decoder",
+}
+
+
+def build_network(
+    architecture: Architecture,
+    *,
+    base_width: int = DEFAULT_BASE_WIDTH,
+    levels: int = DEFAULT_LEVELS,
+) -> GraspNet:
+    """Construct one of the three networks by name.
+
+    Raises:
+        ValueError: for an unknown architecture name.
+    """
+    if architecture not in NETWORKS:
+        raise ValueError(f"unknown architecture {architecture!r}; choose one of {ARCHITECTURES}")
+    return NETWORKS[architecture](base_width=base_width, levels=levels)
+
+
+def count_parameters(model: nn.Module) -> int:
+    """Number of trainable parameters."""
+    return sum(p.numel() for p in model.parameters() if p.requires_grad)

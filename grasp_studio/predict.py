@@ -1,0 +1,100 @@
+"""Occupancy grid → graspable-voxel probabilities with a trained network.
+
+:class:`Predictor` owns a loaded network and the fastest numerics this machine offers: on a
+CPU with native bf16 (AMX / AVX512-BF16) it runs under bf16 autocast with ``channels_last_3d``
+memory layout; elsewhere fp32; on a GPU when one is asked for.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+
+from grasp_studio.checkpoints import CheckpointInfo, load_checkpoint
+from grasp_studio.networks import GraspNet
+
+Precision = Literal["auto", "fp32", "bf16"]
+DEFAULT_THRESHOLD = 0.5
+
+
+def cpu_has_fast_bf16() -> bool:
+    """Whether oneDNN reports native bf16 support on this CPU."""
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
+def resolve_device(device: str = "auto") -> torch.device:
+    """``auto`` picks CUDA when available, else the CPU."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
+
+
+def use_bf16(device: torch.device, precision: Precision) -> bool:
+    """Decide whether bf16 autocast is used for ``precision`` on ``device``."""
+    if precision == "fp32":
+        return False
+    if device.type == "cuda":
+        return precision == "bf16" or torch.cuda.is_bf16_supported()
+    return precision == "bf16" or cpu_has_fast_bf16()
+
+
+@dataclass
+class Predictor:
+    """A trained network ready for inference.
+
+    Attributes:
+        model: The network, in eval mode.
+        info: Its checkpoint metadata.
+        device: Where it runs.
+        bf16: Whether inference uses bf16 autocast.
+    """
+
+    model: GraspNet
+    info: CheckpointInfo
+    device: torch.device
+    bf16: bool
+
+    @classmethod
+    def from_checkpoint(
+        cls, path: str | Path, *, device: str = "auto", precision: Precision = "auto"
+    ) -> Predictor:
+        """Load a checkpoint (see :func:`grasp_studio.checkpoints.load_checkpoint`)."""
+        torch_device = resolve_device(device)
+        model, info = load_checkpoint(path, device=torch_device)
+        model = model.to(memory_format=torch.channels_last_3d)
+        return cls(model=model, info=info, device=torch_device, bf16=use_bf16(torch_device, precision))
+
+    @property
+    def architecture(self) -> str:
+        """Architecture name of the loaded network."""
+        return self.info.architecture
+
+    @torch.inference_mode()
+    def predict_batch(self, occupancy: np.ndarray) -> np.ndarray:
+        """Probabilities (B, R, R, R) float32 for occupancy grids (B, R, R, R)."""
+        grids = np.asarray(occupancy)
+        if grids.ndim != 4 or len(set(grids.shape[1:])) != 1:
+            raise ValueError(f"occupancy batch must have shape (B, R, R, R), got {grids.shape}")
+        x = torch.from_numpy(grids.astype(np.float32, copy=False)).to(self.device)[:, None]
+        x = x.contiguous(memory_format=torch.channels_last_3d)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            probabilities = self.model.probabilities(x)
+        return probabilities[:, 0].float().cpu().numpy()
+
+    def predict(self, occupancy: np.ndarray) -> np.ndarray:
+        """Probabilities (R, R, R) float32 that each voxel is graspable.
+
+        Raises:
+            ValueError: if ``occupancy`` is not a cubic 3D grid.
+        """
+        grid = np.asarray(occupancy)
+        if grid.ndim != 3 or len(set(grid.shape)) != 1:
+            raise ValueError(f"occupancy must have shape (R, R, R), got {grid.shape}")
+        return self.predict_batch(grid[None])[0]

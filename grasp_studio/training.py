@@ -1,0 +1,341 @@
+"""Training with the paper's recipe.
+
+RMSprop (rho 0.9), learning rate 1e-3 multiplied by sqrt(0.1) whenever the validation loss has
+not improved for 5 epochs, down to 0.5e-6; binary cross-entropy; batch 16. One epoch shows every
+training model once, each under a fresh random augmentation (one of the paper's 8 top-view
+symmetries, and half of the time an arbitrary yaw), so two copies of one model never meet on
+both sides of the split.
+
+Files written for ``out = checkpoints/NAME``:
+
+* ``NAME.safetensors``: the weights of the best validation IoU so far, with metadata;
+* ``NAME.log.csv``: one row per epoch (losses, IoU, learning rate, seconds);
+* ``NAME.state.pt``: the full training state for ``--resume`` (tensors only, read back with
+  ``weights_only=True``).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from grasp_studio.checkpoints import CheckpointInfo, save_checkpoint
+from grasp_studio.dataset import GraspDataset, Split, augment, split_by_model
+from grasp_studio.networks import Architecture, build_network
+from grasp_studio.predict import resolve_device, use_bf16
+
+LOG_FIELDS = (
+    "epoch", "train_loss", "train_iou", "val_loss", "val_iou", "learning_rate", "seconds"
+)
+
+
+@dataclass
+class TrainConfig:
+    """Settings of one training run (stored in the checkpoint).
+
+    Attributes:
+        architecture: Network to train.
+        epochs: Epochs to run (a resumed run continues up to this number).
+        batch_size: Paper: 16.
+        learning_rate: Paper: 1e-3.
+        min_learning_rate: Paper: 0.5e-6.
+        patience: Epochs without validation-loss improvement before decay (paper: 5).
+        decay: Learning-rate factor on plateau (paper: sqrt(0.1)).
+        rho: RMSprop smoothing constant (paper: 0.9).
+        base_width: Channels of the first stage.
+        levels: Down-sampling stages.
+        seed: Seeds the split, the augmentation and the weights.
+        yaw_probability: Chance of an arbitrary-yaw augmentation per sample.
+        device: ``auto``, ``cpu`` or ``cuda``.
+        precision: ``auto`` (bf16 where the hardware has it), ``fp32`` or ``bf16``.
+        threads: CPU threads for torch (0: all cores).
+        max_minutes: Stop after the epoch that passes this wall-clock budget (0: no limit).
+    """
+
+    architecture: Architecture = "resunet"
+    epochs: int = 60
+    batch_size: int = 16
+    learning_rate: float = 1e-3
+    min_learning_rate: float = 0.5e-6
+    patience: int = 5
+    decay: float = math.sqrt(0.1)
+    rho: float = 0.9
+    base_width: int = 16
+    levels: int = 3
+    seed: int = 0
+    yaw_probability: float = 0.5
+    device: str = "auto"
+    precision: str = "auto"
+    threads: int = 0
+    max_minutes: float = 0.0
+
+
+@dataclass
+class EpochRecord:
+    """One row of the training log."""
+
+    epoch: int
+    train_loss: float
+    train_iou: float
+    val_loss: float
+    val_iou: float
+    learning_rate: float
+    seconds: float
+
+
+def output_paths(out: str | Path) -> dict[str, Path]:
+    """The files a run with ``--out out`` writes."""
+    out = Path(out)
+    stem = out.with_suffix("") if out.suffix == ".safetensors" else out
+    return {
+        "checkpoint": stem.with_name(stem.name + ".safetensors"),
+        "log": stem.with_name(stem.name + ".log.csv"),
+        "state": stem.with_name(stem.name + ".state.pt"),
+    }
+
+
+def _batch_iou(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Per-sample IoU at probability 0.5 (logit 0), as a tensor (B,)."""
+    predicted = logits > 0
+    truth = target > 0.5
+    intersection = (predicted & truth).flatten(1).sum(1).float()
+    union = (predicted | truth).flatten(1).sum(1).float()
+    return torch.where(union > 0, intersection / union.clamp(min=1), torch.ones_like(union))
+
+
+def _fixed_validation_set(data: GraspDataset, seed: int, yaw_probability: float) -> tuple[np.ndarray, np.ndarray]:
+    """Validation models as they are, plus one seeded augmented copy of each (fixed per run)."""
+    rng = np.random.default_rng(seed + 1_000_003)
+    occupancy, graspable = [data.occupancy], [data.graspable]
+    copies = [augment(o, g, rng, yaw_probability=yaw_probability) for o, g in zip(data.occupancy, data.graspable, strict=True)]
+    occupancy.append(np.stack([c[0] for c in copies]))
+    graspable.append(np.stack([c[1] for c in copies]))
+    return np.concatenate(occupancy), np.concatenate(graspable)
+
+
+class Trainer:
+    """Runs the paper's training recipe on a dataset; resumable and interruptible."""
+
+    def __init__(
+        self,
+        data: GraspDataset,
+        config: TrainConfig,
+        out: str | Path,
+        *,
+        split: Split | None = None,
+        progress: Callable[[EpochRecord], None] | None = None,
+    ) -> None:
+        self.data = data
+        self.config = config
+        self.paths = output_paths(out)
+        self.split = split or split_by_model(data.categories, seed=config.seed)
+        self.progress = progress
+        if config.threads > 0:
+            torch.set_num_threads(config.threads)
+        torch.manual_seed(config.seed)
+        self.device = resolve_device(config.device)
+        self.bf16 = use_bf16(self.device, config.precision)  # type: ignore[arg-type]
+        self.model = build_network(
+            config.architecture, base_width=config.base_width, levels=config.levels
+        ).to(self.device, memory_format=torch.channels_last_3d)
+        self.optimizer = torch.optim.RMSprop(
+            self.model.parameters(), lr=config.learning_rate, alpha=config.rho
+        )
+        self.scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+            self.optimizer,
+            mode="min",
+            factor=config.decay,
+            patience=config.patience,
+            min_lr=config.min_learning_rate,
+        )
+        self.loss_fn = nn.BCEWithLogitsLoss()
+        self.rng = np.random.default_rng(config.seed)
+        self.epoch = 0
+        self.best_val_iou = -1.0
+        self.best_epoch = 0
+        self.history: list[EpochRecord] = []
+        self.train_set = data.subset(self.split.train)
+        val = data.subset(self.split.val)
+        self.val_occupancy, self.val_graspable = _fixed_validation_set(
+            val, config.seed, config.yaw_probability
+        )
+
+    # -- state ------------------------------------------------------------------------------
+
+    def save_state(self) -> None:
+        """Write the resumable training state (tensors and plain values only)."""
+        state = {
+            "model": self.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "scheduler": self.scheduler.state_dict(),
+            "epoch": self.epoch,
+            "best_val_iou": self.best_val_iou,
+            "best_epoch": self.best_epoch,
+            "rng": self.rng.bit_generator.state,
+            "torch_rng": torch.get_rng_state(),
+            "history": [asdict(r) for r in self.history],
+            "config": asdict(self.config),
+        }
+        temporary = self.paths["state"].with_name(self.paths["state"].name + ".tmp")
+        torch.save(state, temporary)
+        temporary.replace(self.paths["state"])
+
+    def resume(self) -> None:
+        """Continue from ``NAME.state.pt``.
+
+        Raises:
+            FileNotFoundError: if there is no state to resume from.
+        """
+        path = self.paths["state"]
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: no training state to resume from")
+        state = torch.load(path, map_location=self.device, weights_only=True)
+        if state["config"]["architecture"] != self.config.architecture:
+            raise ValueError(
+                f"{path} is a {state['config']['architecture']} run, not {self.config.architecture}"
+            )
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.scheduler.load_state_dict(state["scheduler"])
+        self.epoch = int(state["epoch"])
+        self.best_val_iou = float(state["best_val_iou"])
+        self.best_epoch = int(state["best_epoch"])
+        self.rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
+        self.history = [EpochRecord(**r) for r in state["history"]]
+
+    def checkpoint_info(self) -> CheckpointInfo:
+        """Metadata for the best checkpoint."""
+        seconds = [r.seconds for r in self.history]
+        best = next((r for r in self.history if r.epoch == self.best_epoch), None)
+        metrics: dict[str, float] = {"seconds_per_epoch": float(np.median(seconds)) if seconds else 0.0}
+        if best is not None:
+            metrics.update(val_iou=best.val_iou, val_loss=best.val_loss, train_iou=best.train_iou)
+        return CheckpointInfo(
+            architecture=self.config.architecture,
+            base_width=self.config.base_width,
+            levels=self.config.levels,
+            split=self.split.to_dict(),
+            data_sha256=self.data.sha256,
+            data_source=Path(self.data.source).name,
+            epochs=self.epoch,
+            best_epoch=self.best_epoch,
+            metrics=metrics,
+            training={**asdict(self.config), "bf16": self.bf16, "device": str(self.device)},
+        )
+
+    # -- loop -------------------------------------------------------------------------------
+
+    def _to_tensor(self, grids: np.ndarray) -> torch.Tensor:
+        x = torch.from_numpy(np.ascontiguousarray(grids, dtype=np.float32))[:, None]
+        return x.to(self.device).contiguous(memory_format=torch.channels_last_3d)
+
+    def _autocast(self) -> torch.autocast:
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16)
+
+    def train_epoch(self) -> tuple[float, float]:
+        """One pass over the training models; returns (mean loss, mean IoU)."""
+        self.model.train()
+        order = self.rng.permutation(len(self.train_set))
+        losses, ious = [], []
+        for start in range(0, len(order), self.config.batch_size):
+            batch = order[start : start + self.config.batch_size]
+            if len(batch) < 2:  # batch norm needs two samples
+                continue
+            pairs = [
+                augment(
+                    self.train_set.occupancy[i],
+                    self.train_set.graspable[i],
+                    self.rng,
+                    yaw_probability=self.config.yaw_probability,
+                )
+                for i in batch
+            ]
+            x = self._to_tensor(np.stack([p[0] for p in pairs]))
+            y = self._to_tensor(np.stack([p[1] for p in pairs]))
+            with self._autocast():
+                logits = self.model(x)
+            loss = self.loss_fn(logits.float(), y)
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimizer.step()
+            losses.append(float(loss.detach()))
+            ious.extend(_batch_iou(logits.detach().float(), y).tolist())
+        return float(np.mean(losses)), float(np.mean(ious))
+
+    @torch.inference_mode()
+    def validate(self) -> tuple[float, float]:
+        """(mean loss, mean per-object IoU) on the fixed validation set."""
+        self.model.eval()
+        losses, ious = [], []
+        for start in range(0, len(self.val_occupancy), self.config.batch_size):
+            x = self._to_tensor(self.val_occupancy[start : start + self.config.batch_size])
+            y = self._to_tensor(self.val_graspable[start : start + self.config.batch_size])
+            with self._autocast():
+                logits = self.model(x).float()
+            losses.append(float(self.loss_fn(logits, y)) * len(x))
+            ious.extend(_batch_iou(logits, y).tolist())
+        return float(np.sum(losses) / len(self.val_occupancy)), float(np.mean(ious))
+
+    def _append_log(self, record: EpochRecord) -> None:
+        path = self.paths["log"]
+        new = not path.exists() or self.epoch == 1
+        with path.open("w" if new else "a", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=LOG_FIELDS)
+            if new:
+                writer.writeheader()
+            writer.writerow(asdict(record))
+
+    def run(self) -> CheckpointInfo:
+        """Train up to ``config.epochs``; Ctrl-C stops after saving a usable checkpoint."""
+        self.paths["checkpoint"].parent.mkdir(parents=True, exist_ok=True)
+        started = time.monotonic()
+        try:
+            while self.epoch < self.config.epochs:
+                tick = time.monotonic()
+                train_loss, train_iou = self.train_epoch()
+                val_loss, val_iou = self.validate()
+                self.scheduler.step(val_loss)
+                self.epoch += 1
+                record = EpochRecord(
+                    epoch=self.epoch,
+                    train_loss=train_loss,
+                    train_iou=train_iou,
+                    val_loss=val_loss,
+                    val_iou=val_iou,
+                    learning_rate=float(self.optimizer.param_groups[0]["lr"]),
+                    seconds=time.monotonic() - tick,
+                )
+                self.history.append(record)
+                self._append_log(record)
+                if val_iou > self.best_val_iou:
+                    self.best_val_iou, self.best_epoch = val_iou, self.epoch
+                    save_checkpoint(self.paths["checkpoint"], self.model, self.checkpoint_info())
+                self.save_state()
+                if self.progress is not None:
+                    self.progress(record)
+                budget = self.config.max_minutes * 60.0
+                if budget > 0 and time.monotonic() - started > budget:
+                    break
+        except KeyboardInterrupt:
+            # The last finished epoch is already on disk; keep the best weights' metadata
+            # (epochs trained so far) consistent with it.
+            pass
+        if self.best_epoch > 0:
+            self._refresh_best_metadata()
+        return self.checkpoint_info()
+
+    def _refresh_best_metadata(self) -> None:
+        """Rewrite the best checkpoint's metadata with the final epoch count and timings."""
+        from grasp_studio.checkpoints import load_checkpoint
+
+        model, _ = load_checkpoint(self.paths["checkpoint"])
+        save_checkpoint(self.paths["checkpoint"], model, self.checkpoint_info())

@@ -1,0 +1,193 @@
+"""Points → 32³ occupancy grid, by the paper's "shift and resize".
+
+The paper turns each object into a complete point cloud, centres its bounding box and scales it
+so that its longest side spans the grid. :func:`voxelize_points` does the same and returns the
+:class:`GridTransform` it used, so that voxel indices map back to world coordinates (the planner
+needs graspable voxels in metres) and world points map back to the same voxel.
+
+Grid convention: index ``(i, j, k)`` is ``(x, y, z)``; voxel ``(i, j, k)`` covers
+``origin + [i, i+1) * voxel_size`` along x (likewise y, z); its centre is
+``origin + (i + 0.5) * voxel_size``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from grasp_studio.errors import GraspStudioError
+
+GRID_RESOLUTION = 32
+# The longest side is stretched to this fraction of the grid so that its far end falls inside
+# the last voxel instead of on the boundary past it.
+_SPAN_FRACTION = 1.0 - 1e-6
+
+
+class VoxelizeError(GraspStudioError):
+    """Raised for input that cannot be voxelized (empty, non-finite, degenerate)."""
+
+
+@dataclass(frozen=True)
+class GridTransform:
+    """Maps between world coordinates (metres, or the file's units) and voxel indices.
+
+    Attributes:
+        origin: World position of the grid's minimum corner, shape (3,).
+        voxel_size: Edge length of one voxel in world units.
+        resolution: Voxels per side.
+    """
+
+    origin: np.ndarray
+    voxel_size: float
+    resolution: int = GRID_RESOLUTION
+
+    def world_to_index(self, points: np.ndarray) -> np.ndarray:
+        """Voxel index (int64, (N, 3)) containing each world point, clipped to the grid."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        index = np.floor((points - self.origin) / self.voxel_size).astype(np.int64)
+        return np.clip(index, 0, self.resolution - 1)
+
+    def index_to_world(self, index: np.ndarray) -> np.ndarray:
+        """World position (float64, (N, 3)) of the centre of each voxel index."""
+        index = np.asarray(index, dtype=np.float64).reshape(-1, 3)
+        return self.origin + (index + 0.5) * self.voxel_size
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-friendly form."""
+        return {
+            "origin": [float(v) for v in self.origin],
+            "voxel_size": float(self.voxel_size),
+            "resolution": int(self.resolution),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, object]) -> GridTransform:
+        """Inverse of :meth:`to_dict`."""
+        return cls(
+            origin=np.asarray(data["origin"], dtype=np.float64),
+            voxel_size=float(data["voxel_size"]),  # type: ignore[arg-type]
+            resolution=int(data["resolution"]),  # type: ignore[call-overload]
+        )
+
+
+@dataclass(frozen=True)
+class VoxelGrid:
+    """An occupancy grid and the transform that produced it.
+
+    Attributes:
+        occupancy: Boolean array (R, R, R), True where at least one point fell.
+        transform: World ↔ index mapping.
+        point_index: For each input point, its flat voxel index (ravelled (i, j, k)); lets a
+            caller carry per-point labels to voxels and voxel predictions back to points.
+    """
+
+    occupancy: np.ndarray
+    transform: GridTransform
+    point_index: np.ndarray
+
+
+def check_points(points: np.ndarray, *, name: str = "points") -> np.ndarray:
+    """Validate an (N, 3) point array and return it as float64.
+
+    Raises:
+        VoxelizeError: wrong shape, no points, or non-finite values.
+    """
+    array = np.asarray(points)
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise VoxelizeError(f"{name} must have shape (N, 3), got {array.shape}")
+    if array.shape[0] == 0:
+        raise VoxelizeError(f"{name} is empty: nothing to voxelize")
+    if not np.issubdtype(array.dtype, np.number):
+        raise VoxelizeError(f"{name} must be numeric, got dtype {array.dtype}")
+    array = array.astype(np.float64, copy=False)
+    finite = np.isfinite(array).all(axis=1)
+    if not finite.all():
+        raise VoxelizeError(f"{name} has {int((~finite).sum())} point(s) with NaN or inf")
+    return array
+
+
+def grid_transform_for(points: np.ndarray, *, resolution: int = GRID_RESOLUTION) -> GridTransform:
+    """The paper's shift-and-resize: centre the bounding box, longest side spans the grid.
+
+    Raises:
+        VoxelizeError: if all points coincide (no extent to scale).
+    """
+    points = check_points(points)
+    low, high = points.min(axis=0), points.max(axis=0)
+    longest = float((high - low).max())
+    if not longest > 0.0:
+        raise VoxelizeError("all points coincide: a single repeated point has no size to scale")
+    voxel_size = longest / (resolution * _SPAN_FRACTION)
+    centre = (low + high) / 2.0
+    origin = centre - voxel_size * resolution / 2.0
+    return GridTransform(origin=origin, voxel_size=voxel_size, resolution=resolution)
+
+
+def voxelize_points(
+    points: np.ndarray,
+    *,
+    resolution: int = GRID_RESOLUTION,
+    transform: GridTransform | None = None,
+) -> VoxelGrid:
+    """Voxelize points into an occupancy grid.
+
+    Args:
+        points: (N, 3) finite coordinates.
+        resolution: Voxels per side (the paper uses 32).
+        transform: Reuse a transform (e.g. to voxelize labels in the object's frame); by default
+            the shift-and-resize transform of ``points`` itself.
+
+    Returns:
+        The grid, its transform, and each point's flat voxel index.
+    """
+    points = check_points(points)
+    if transform is None:
+        transform = grid_transform_for(points, resolution=resolution)
+    r = transform.resolution
+    # Inline world_to_index: this is the hot path (20k points in well under 1 ms).
+    index = np.floor((points - transform.origin) * (1.0 / transform.voxel_size)).astype(np.int64)
+    np.clip(index, 0, r - 1, out=index)
+    flat = (index[:, 0] * r + index[:, 1]) * r + index[:, 2]
+    occupancy = np.zeros(r * r * r, dtype=bool)
+    occupancy[flat] = True
+    return VoxelGrid(occupancy=occupancy.reshape(r, r, r), transform=transform, point_index=flat)
+
+
+def occupied_centres(grid: np.ndarray, transform: GridTransform) -> np.ndarray:
+    """World coordinates (N, 3) of the centres of the True voxels of ``grid``."""
+    return transform.index_to_world(np.argwhere(np.asarray(grid) > 0.5))
+
+
+def sample_mesh_surface(
+    mesh: trimesh.Trimesh,
+    *,
+    n_points: int | None = None,
+    points_per_voxel: float = 12.0,
+    resolution: int = GRID_RESOLUTION,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sample points evenly over a mesh surface (area-weighted).
+
+    The paper's grids are complete surface shells; sampling densely enough that every surface
+    voxel receives points reproduces them. By default the count is set from the surface area so
+    that each voxel of a 32³ grid fitted to the mesh gets about ``points_per_voxel`` points.
+
+    Args:
+        mesh: A triangle mesh with at least one face of non-zero area.
+        n_points: Exact number of samples; overrides ``points_per_voxel``.
+        points_per_voxel: Density control: samples per voxel-face area.
+        resolution: Grid resolution the density refers to.
+        seed: Random seed (sampling is deterministic per seed).
+
+    Returns:
+        ``(points (N, 3), face_index (N,))``, the face each sample lies on.
+    """
+    if len(mesh.faces) == 0 or not mesh.area > 0.0:
+        raise VoxelizeError("mesh has no faces with area: nothing to sample")
+    if n_points is None:
+        voxel = float(mesh.extents.max()) / resolution
+        n_points = int(np.clip(points_per_voxel * mesh.area / (voxel * voxel), 1000, 400_000))
+    points, face_index = trimesh.sample.sample_surface(mesh, int(n_points), seed=seed)
+    return np.asarray(points, dtype=np.float64), np.asarray(face_index, dtype=np.int64)
