@@ -10,11 +10,15 @@ from grasp_studio.errors import GraspStudioError
 
 
 def _commands() -> dict[str, Callable[..., Any]]:
-    from grasp_studio.commands import learning
+    from grasp_studio.commands import learning, objects, simulation, studio
 
     return {
         "train": learning.train,
         "eval": learning.eval_,
+        "objects": objects.objects,
+        "app": studio.app,
+        "trials": simulation.trials,
+        "sweep": simulation.sweep,
     }
 
 
@@ -27,7 +31,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     if not args and "app" in commands:
         args = ["app"]
     try:
-        tyro.extras.subcommand_cli_from_dict(commands, prog="grasp-studio", args=args)
+        tyro.extras.subcommand_cli_from_dict(
+            commands, prog="grasp-studio", args=args, config=(tyro.conf.FlagCreatePairsOff,)
+        )
     except GraspStudioError as error:
         print(f"error: {error}", file=sys.stderr)
         raise SystemExit(2) from None

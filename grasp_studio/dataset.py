@@ -123,7 +123,9 @@ def load_dataset(path: str | Path) -> GraspDataset:
         name[: -len(LABELS_SUFFIX)] for name in members if name.endswith(LABELS_SUFFIX)
     }
     for orphan in sorted(label_categories - set(categories)):
-        raise DatasetError(f"{orphan}{LABELS_SUFFIX}: its partner {orphan}{MODELS_SUFFIX} is missing")
+        raise DatasetError(
+            f"{orphan}{LABELS_SUFFIX}: its partner {orphan}{MODELS_SUFFIX} is missing"
+        )
     if not categories:
         raise DatasetError(f"{path}: no *{MODELS_SUFFIX} files found")
     occupancy_parts, label_parts, names = [], [], []
@@ -220,8 +222,8 @@ def split_by_model(
         members = np.flatnonzero(names == category)
         rng.shuffle(members)
         n = len(members)
-        n_val = int(round(fractions[1] * n))
-        n_test = int(round(fractions[2] * n))
+        n_val = round(fractions[1] * n)
+        n_test = round(fractions[2] * n)
         if n >= 3:
             n_val, n_test = max(n_val, 1), max(n_test, 1)
         parts["test"].extend(members[:n_test].tolist())
@@ -257,19 +259,19 @@ def rotate_grids_about_z(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rotate a model by an arbitrary yaw: voxel centres → points, rotate, voxelize again.
 
-    Each occupied voxel contributes 8 points (a 2×2×2 sub-grid) so that the rotated shell has no
-    holes. The re-voxelization uses the paper's shift-and-resize on the rotated points, exactly
-    what happens to an object seen at that yaw in the simulator; labels follow with the same
-    transform, so they stay inside the occupied voxels.
+    One point per occupied voxel centre: finer sub-sampling thickens the shell (8 points per
+    voxel made rotated mugs 2-3× as many voxels as the originals), whereas centres alone keep
+    the voxel count within a few percent at any angle. The re-voxelization uses the paper's
+    shift-and-resize on the rotated points, exactly what happens to an object seen at that yaw
+    in the simulator; labels follow with the same transform, so they stay inside the occupied
+    voxels.
     """
     r = occupancy.shape[0]
-    offsets = (np.stack(np.meshgrid(*[[0.25, 0.75]] * 3, indexing="ij"), -1).reshape(-1, 3))
     occupied = np.argwhere(occupancy)
-    is_graspable = graspable[tuple(occupied.T)]
-    points = (occupied[:, None, :] + offsets[None]).reshape(-1, 3)
-    if rng is not None:  # tiny jitter: avoids aliasing patterns at angles near 45°
-        points = points + rng.uniform(-0.1, 0.1, size=points.shape)
-    labels = np.repeat(is_graspable, len(offsets))
+    labels = graspable[tuple(occupied.T)]
+    points = occupied + 0.5
+    if rng is not None:  # sub-voxel jitter: varies the rounding like a real re-scan
+        points = points + rng.uniform(-0.2, 0.2, size=points.shape)
     c, s = np.cos(angle), np.sin(angle)
     centre = np.array([r / 2.0, r / 2.0, 0.0])
     rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])

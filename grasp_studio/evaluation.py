@@ -26,7 +26,9 @@ def iou_per_object(predicted: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.where(union > 0, intersection / np.maximum(union, 1), 1.0)
 
 
-def mean_over_categories(values: np.ndarray, categories: tuple[str, ...] | list[str]) -> tuple[float, dict[str, float]]:
+def mean_over_categories(
+    values: np.ndarray, categories: tuple[str, ...] | list[str]
+) -> tuple[float, dict[str, float]]:
     """Per-category means of per-object values, and their unweighted mean."""
     names = np.asarray(categories)
     per_category = {c: float(values[names == c].mean()) for c in sorted(set(categories))}

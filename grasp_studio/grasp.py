@@ -94,8 +94,12 @@ class Grasp:
         hint = np.asarray(closing_hint, dtype=np.float64).reshape(3)
         y = hint - np.dot(hint, z) * z
         y = _unit(y, "closing direction (parallel to approach?)")
-        return cls(position=np.asarray(position, dtype=np.float64).reshape(3), approach=z,
-                   closing=y, width=float(width))
+        return cls(
+            position=np.asarray(position, dtype=np.float64).reshape(3),
+            approach=z,
+            closing=y,
+            width=float(width),
+        )
 
     def rotation(self) -> np.ndarray:
         """3×3 rotation with columns (x, y, z) of the grasp frame."""

@@ -31,6 +31,7 @@ Architecture = Literal["resunet", "unet", "encdec"]
 ARCHITECTURES: tuple[Architecture, ...] = ("resunet", "unet", "encdec")
 DEFAULT_BASE_WIDTH = 16
 DEFAULT_LEVELS = 3
+PRIOR_LOGIT = -5.8  # logit of 0.003
 
 
 def _conv_bn_relu(in_channels: int, out_channels: int) -> nn.Sequential:
@@ -108,6 +109,10 @@ class GraspNet(nn.Module):
             decoder_in = widths[level] * (2 if self.uses_skips else 1)
             self.decoder.append(self.block(decoder_in, widths[level]))
         self.head = nn.Conv3d(widths[0], 1, kernel_size=1)
+        # Start from the prior of a rare class (about 0.3 % of voxels are graspable) instead
+        # of 0.5 everywhere: otherwise the first epochs only learn to say "no" (Lin et al.,
+        # focal-loss paper, sec. 3.3).
+        nn.init.constant_(self.head.bias, PRIOR_LOGIT)
 
     def forward(self, occupancy: torch.Tensor) -> torch.Tensor:
         """Graspable logits (B, 1, R, R, R) for occupancy (B, 1, R, R, R)."""

@@ -69,7 +69,9 @@ class Predictor:
         torch_device = resolve_device(device)
         model, info = load_checkpoint(path, device=torch_device)
         model = model.to(memory_format=torch.channels_last_3d)
-        return cls(model=model, info=info, device=torch_device, bf16=use_bf16(torch_device, precision))
+        return cls(
+            model=model, info=info, device=torch_device, bf16=use_bf16(torch_device, precision)
+        )
 
     @property
     def architecture(self) -> str:

@@ -32,9 +32,7 @@ from grasp_studio.dataset import GraspDataset, Split, augment, split_by_model
 from grasp_studio.networks import Architecture, build_network
 from grasp_studio.predict import resolve_device, use_bf16
 
-LOG_FIELDS = (
-    "epoch", "train_loss", "train_iou", "val_loss", "val_iou", "learning_rate", "seconds"
-)
+LOG_FIELDS = ("epoch", "train_loss", "train_iou", "val_loss", "val_iou", "learning_rate", "seconds")
 
 
 @dataclass
@@ -111,11 +109,16 @@ def _batch_iou(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return torch.where(union > 0, intersection / union.clamp(min=1), torch.ones_like(union))
 
 
-def _fixed_validation_set(data: GraspDataset, seed: int, yaw_probability: float) -> tuple[np.ndarray, np.ndarray]:
+def _fixed_validation_set(
+    data: GraspDataset, seed: int, yaw_probability: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Validation models as they are, plus one seeded augmented copy of each (fixed per run)."""
     rng = np.random.default_rng(seed + 1_000_003)
     occupancy, graspable = [data.occupancy], [data.graspable]
-    copies = [augment(o, g, rng, yaw_probability=yaw_probability) for o, g in zip(data.occupancy, data.graspable, strict=True)]
+    copies = [
+        augment(o, g, rng, yaw_probability=yaw_probability)
+        for o, g in zip(data.occupancy, data.graspable, strict=True)
+    ]
     occupancy.append(np.stack([c[0] for c in copies]))
     graspable.append(np.stack([c[1] for c in copies]))
     return np.concatenate(occupancy), np.concatenate(graspable)
@@ -216,7 +219,9 @@ class Trainer:
         """Metadata for the best checkpoint."""
         seconds = [r.seconds for r in self.history]
         best = next((r for r in self.history if r.epoch == self.best_epoch), None)
-        metrics: dict[str, float] = {"seconds_per_epoch": float(np.median(seconds)) if seconds else 0.0}
+        metrics: dict[str, float] = {
+            "seconds_per_epoch": float(np.median(seconds)) if seconds else 0.0
+        }
         if best is not None:
             metrics.update(val_iou=best.val_iou, val_loss=best.val_loss, train_iou=best.train_iou)
         return CheckpointInfo(

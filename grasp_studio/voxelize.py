@@ -20,9 +20,9 @@ import trimesh
 from grasp_studio.errors import GraspStudioError
 
 GRID_RESOLUTION = 32
-# The longest side is stretched to this fraction of the grid so that its far end falls inside
-# the last voxel instead of on the boundary past it.
-_SPAN_FRACTION = 1.0 - 1e-6
+# A hair over one: the far end of the longest side lands on index R-1 (not R-2) despite
+# floating-point rounding; indices are clipped to R-1 anyway.
+_SPAN_FRACTION = 1.0 + 1e-9
 
 
 class VoxelizeError(GraspStudioError):
@@ -109,19 +109,28 @@ def check_points(points: np.ndarray, *, name: str = "points") -> np.ndarray:
 
 
 def grid_transform_for(points: np.ndarray, *, resolution: int = GRID_RESOLUTION) -> GridTransform:
-    """The paper's shift-and-resize: centre the bounding box, longest side spans the grid.
+    """The paper's shift-and-resize, in the dataset's exact convention.
+
+    The longest side is scaled to ``resolution - 1`` voxel lengths and spans indices
+    ``0 .. resolution-1``; the bounding box is centred at ``resolution/2 - 0.5`` along that
+    axis and at ``resolution/2 - 1`` along the others. That is what the published grids show:
+    in all 451 models the longest axis spans 0..31 (or 0..30) and every shorter axis has
+    ``min + max = 29``. With this convention, voxelizing the voxel centres of a dataset grid
+    gives the same grid back, so the network sees our grids exactly as it saw its training data.
 
     Raises:
         VoxelizeError: if all points coincide (no extent to scale).
     """
     points = check_points(points)
     low, high = points.min(axis=0), points.max(axis=0)
-    longest = float((high - low).max())
+    extent = high - low
+    longest = float(extent.max())
     if not longest > 0.0:
         raise VoxelizeError("all points coincide: a single repeated point has no size to scale")
-    voxel_size = longest / (resolution * _SPAN_FRACTION)
-    centre = (low + high) / 2.0
-    origin = centre - voxel_size * resolution / 2.0
+    voxel_size = longest / ((resolution - 1) * _SPAN_FRACTION)
+    centre_index = np.full(3, resolution / 2.0 - 1.0)
+    centre_index[int(np.argmax(extent))] = resolution / 2.0 - 0.5
+    origin = (low + high) / 2.0 - centre_index * voxel_size
     return GridTransform(origin=origin, voxel_size=voxel_size, resolution=resolution)
 
 

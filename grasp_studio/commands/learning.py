@@ -7,7 +7,9 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
+
+import tyro
 
 from grasp_studio.errors import GraspStudioError
 
@@ -54,26 +56,39 @@ def train(
     from grasp_studio.dataset import load_dataset
     from grasp_studio.evaluation import evaluate
     from grasp_studio.predict import Predictor
-    from grasp_studio.training import Trainer, TrainConfig
+    from grasp_studio.training import TrainConfig, Trainer
 
     dataset = load_dataset(data)
     if limit_models > 0:
         names = np.asarray(dataset.categories)
-        keep = np.concatenate([np.flatnonzero(names == c)[:limit_models] for c in dataset.category_names])
+        keep = np.concatenate(
+            [np.flatnonzero(names == c)[:limit_models] for c in dataset.category_names]
+        )
         # A different set of models is different training data: give it its own hash.
         dataset = dataclasses.replace(
             dataset.subset(np.sort(keep)), sha256=f"{dataset.sha256}-first{limit_models}"
         )
     config = TrainConfig(
-        architecture=arch, epochs=epochs, batch_size=batch_size, base_width=base_width,
-        seed=seed, device=device, precision=precision, threads=threads, max_minutes=max_minutes,
+        architecture=arch,
+        epochs=epochs,
+        batch_size=batch_size,
+        base_width=base_width,
+        seed=seed,
+        device=device,
+        precision=precision,
+        threads=threads,
+        max_minutes=max_minutes,
     )
     bar = tqdm(total=epochs, desc=f"train {arch}", unit="epoch", file=sys.stderr)
 
-    def report(record) -> None:  # noqa: ANN001 - EpochRecord
+    def report(record) -> None:
         bar.n = record.epoch
-        bar.set_postfix(loss=f"{record.train_loss:.4f}", val_iou=f"{record.val_iou:.3f}",
-                        lr=f"{record.learning_rate:.1e}", s=f"{record.seconds:.0f}")
+        bar.set_postfix(
+            loss=f"{record.train_loss:.4f}",
+            val_iou=f"{record.val_iou:.3f}",
+            lr=f"{record.learning_rate:.1e}",
+            s=f"{record.seconds:.0f}",
+        )
         bar.refresh()
 
     trainer = Trainer(dataset, config, out, progress=report)
@@ -106,7 +121,7 @@ def eval_(
     threshold: float = 0.5,
     device: str = "auto",
     precision: Literal["auto", "fp32", "bf16"] = "auto",
-    json_output: bool = False,
+    json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
 ) -> None:
     """Evaluate a checkpoint: IoU of the graspable class per object, category and overall.
 
@@ -141,7 +156,9 @@ def eval_(
     if json_output:
         print(json.dumps(result.to_json()))
         return
-    print(f"{predictor.architecture} on {data} ({split}, {result.n_models} models, {seconds:.1f} s)")
+    print(
+        f"{predictor.architecture} on {data} ({split}, {result.n_models} models, {seconds:.1f} s)"
+    )
     print(f"{'category':<12}{'IoU':>8}{'masked':>9}")
     for name, value in result.per_category.items():
         print(f"{name:<12}{value:>8.3f}{result.masked_per_category[name]:>9.3f}")

@@ -1,0 +1,41 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from grasp_studio.dataset import GraspDataset
+from grasp_studio.evaluation import evaluate_probabilities, iou_per_object, mean_over_categories
+
+
+def test_iou_hand_computed_cases() -> None:
+    predicted = np.zeros((4, 2, 2, 2), dtype=bool)
+    target = np.zeros_like(predicted)
+    predicted[0, 0, 0, :] = True  # 2 voxels
+    target[0, 0, 0, 0] = True  # 1 of them: IoU 1/2
+    predicted[1, 0, 0, 0] = True
+    target[1, 1, 1, 1] = True  # disjoint: 0
+    predicted[2] = True
+    target[2] = True  # identical: 1
+    # object 3: both empty: 1 by convention
+    assert iou_per_object(predicted, target) == pytest.approx([0.5, 0.0, 1.0, 1.0])
+
+
+def test_category_mean_is_unweighted_over_categories() -> None:
+    mean, per_category = mean_over_categories(np.array([1.0, 1.0, 1.0, 0.0]), ["a", "a", "a", "b"])
+    assert per_category == {"a": 1.0, "b": 0.0}
+    assert mean == 0.5
+
+
+def test_masked_iou_ignores_predictions_outside_the_object() -> None:
+    occupancy = np.zeros((1, 4, 4, 4), dtype=bool)
+    occupancy[0, :2] = True
+    graspable = np.zeros_like(occupancy)
+    graspable[0, 0] = True
+    probabilities = np.zeros((1, 4, 4, 4), dtype=np.float32)
+    probabilities[0, 0] = 0.9  # right
+    probabilities[0, 3] = 0.9  # outside the object: counts only unmasked
+    data = GraspDataset(occupancy, graspable, ("x",), "memory", "0")
+    result = evaluate_probabilities(probabilities, data)
+    assert result.mean_iou == pytest.approx(0.5)
+    assert result.masked_mean_iou == pytest.approx(1.0)
+    assert set(result.to_json()) >= {"mean_iou", "per_category", "masked_mean_iou", "n_models"}

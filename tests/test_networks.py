@@ -1,0 +1,69 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from grasp_studio.networks import (
+    ARCHITECTURES,
+    EncoderDecoder,
+    ResUNet,
+    UNet,
+    build_network,
+    count_parameters,
+)
+from tests.conftest import make_rod_model
+
+# Parameter counts at the shipped width (16) and depth (3); the README quotes them.
+EXPECTED_PARAMETERS = {"resunet": 1_423_489, "unet": 1_401_265, "encdec": 1_256_113}
+
+
+@pytest.mark.parametrize("architecture", ARCHITECTURES)
+def test_output_shape_and_parameter_count(architecture: str) -> None:
+    model = build_network(architecture)  # type: ignore[arg-type]
+    model.eval()
+    with torch.no_grad():
+        out = model(torch.zeros(2, 1, 32, 32, 32))
+        probabilities = model.probabilities(torch.zeros(1, 1, 32, 32, 32))
+    assert out.shape == (2, 1, 32, 32, 32)
+    assert probabilities.min() >= 0 and probabilities.max() <= 1
+    assert count_parameters(model) == EXPECTED_PARAMETERS[architecture]
+
+
+def test_skip_connections_are_what_distinguishes_them() -> None:
+    assert not EncoderDecoder.uses_skips and UNet.uses_skips and ResUNet.uses_skips
+    resunet_blocks = [
+        m for m in ResUNet(base_width=4).modules() if type(m).__name__ == "ResidualBlock"
+    ]
+    unet_blocks = [m for m in UNet(base_width=4).modules() if type(m).__name__ == "ResidualBlock"]
+    assert len(resunet_blocks) == 7 and not unet_blocks
+
+
+def test_unknown_architecture_is_refused() -> None:
+    with pytest.raises(ValueError, match="unknown architecture"):
+        build_network("vgg")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("architecture", ["resunet", "unet"])
+def test_overfits_two_samples(architecture: str) -> None:
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    # Two models at 16³ (a quarter of the voxels of 32³, same code path): keeps the test fast.
+    pairs = [make_rod_model(rng) for _ in range(2)]
+    x = torch.from_numpy(np.stack([p[0][::2, ::2, ::2] for p in pairs]).astype(np.float32))
+    y = torch.from_numpy(np.stack([p[1][::2, ::2, ::2] for p in pairs]).astype(np.float32))
+    x, y = x[:, None], y[:, None]
+    model = build_network(architecture, base_width=4, levels=2)  # type: ignore[arg-type]
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
+    loss_fn = torch.nn.BCEWithLogitsLoss()
+    for _ in range(60):
+        optimizer.zero_grad()
+        loss = loss_fn(model(x), y)
+        loss.backward()
+        optimizer.step()
+    model.eval()
+    with torch.no_grad():
+        predicted = model(x) > 0
+    truth = y > 0.5
+    iou = float((predicted & truth).sum() / (predicted | truth).sum())
+    assert iou > 0.9
