@@ -51,7 +51,7 @@ def test_corrupt_truncated_and_mismatched_files(tmp_path: Path) -> None:
     data = path.read_bytes()
     truncated = tmp_path / "truncated.safetensors"
     truncated.write_bytes(data[: len(data) // 2])
-    with pytest.raises(CheckpointError, match="truncated.safetensors"):
+    with pytest.raises(CheckpointError, match=r"truncated\.safetensors"):
         load_checkpoint(truncated)
     garbage = tmp_path / "garbage.safetensors"
     garbage.write_bytes(b"\x00" * 100)

@@ -47,7 +47,8 @@ GOOD_OCC, GOOD_LAB = make_rod_model(np.random.default_rng(0))
     [
         (
             {"mug_point_cloud_models.npy": GOOD_OCC[None].astype(float)},
-            "mug_point_cloud_models.npy: its partner mug_point_cloud_grasp_affordance.npy is missing",
+            "mug_point_cloud_models.npy: its partner mug_point_cloud_grasp_affordance.npy is "
+            "missing",
         ),
         (
             {"mug_point_cloud_grasp_affordance.npy": GOOD_LAB[None].astype(float)},
@@ -99,7 +100,7 @@ def test_not_a_zip_and_missing_path(tmp_path: Path) -> None:
     with zipfile.ZipFile(broken, "w") as archive:
         archive.writestr("dataset/mug_point_cloud_models.npy", b"\x93NUMPY garbage")
         archive.writestr("dataset/mug_point_cloud_grasp_affordance.npy", b"junk")
-    with pytest.raises(DatasetError, match="cannot be read as a .npy"):
+    with pytest.raises(DatasetError, match=r"cannot be read as a \.npy"):
         load_dataset(broken)
 
 
