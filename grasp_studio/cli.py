@@ -10,7 +10,7 @@ from grasp_studio.errors import GraspStudioError
 
 
 def _commands() -> dict[str, Callable[..., Any]]:
-    from grasp_studio.commands import learning, objects, simulation, studio
+    from grasp_studio.commands import learning, objects, planning, simulation, studio
 
     return {
         "train": learning.train,
@@ -19,6 +19,8 @@ def _commands() -> dict[str, Callable[..., Any]]:
         "app": studio.app,
         "trials": simulation.trials,
         "sweep": simulation.sweep,
+        "plan": planning.plan,
+        "bench": planning.bench,
     }
 
 

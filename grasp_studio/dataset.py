@@ -86,7 +86,8 @@ def _read_members(path: Path) -> dict[str, bytes | Path]:
         raise DatasetError(f"{path}: not a zip file or a folder ({error})") from None
 
 
-def _load_array(name: str, content: bytes | Path) -> np.ndarray:
+def load_grid_array(name: str, content: bytes | Path) -> np.ndarray:
+    """Read one (N, R, R, R) 0/1 array of the dataset layout as bool; errors name ``name``."""
     try:
         source = io.BytesIO(content) if isinstance(content, bytes) else content
         array = np.load(source, allow_pickle=False)
@@ -134,8 +135,8 @@ def load_dataset(path: str | Path) -> GraspDataset:
         models_name, labels_name = category + MODELS_SUFFIX, category + LABELS_SUFFIX
         if labels_name not in members:
             raise DatasetError(f"{models_name}: its partner {labels_name} is missing")
-        occupancy = _load_array(models_name, members[models_name])
-        labels = _load_array(labels_name, members[labels_name])
+        occupancy = load_grid_array(models_name, members[models_name])
+        labels = load_grid_array(labels_name, members[labels_name])
         if len(occupancy) != len(labels):
             raise DatasetError(
                 f"{labels_name}: {len(labels)} models, but {models_name} has {len(occupancy)}"
@@ -288,9 +289,12 @@ def augment(
     rng: np.random.Generator,
     *,
     yaw_probability: float = 0.5,
+    element: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Random augmentation: one of the paper's 8 symmetries, then (sometimes) any yaw."""
-    element = int(rng.integers(8))
+    """One of the paper's 8 symmetries (random unless ``element`` is given), then sometimes
+    an arbitrary yaw."""
+    if element is None:
+        element = int(rng.integers(8))
     occupancy = dihedral_transform(occupancy, element)
     graspable = dihedral_transform(graspable, element)
     if rng.random() < yaw_probability:

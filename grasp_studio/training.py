@@ -52,6 +52,8 @@ class TrainConfig:
         levels: Down-sampling stages.
         seed: Seeds the split, the augmentation and the weights.
         yaw_probability: Chance of an arbitrary-yaw augmentation per sample.
+        copies_per_epoch: Augmented copies of each training model per epoch; 8 (each of the
+            paper's symmetries once) reproduces the paper's epoch size.
         device: ``auto``, ``cpu`` or ``cuda``.
         precision: ``auto`` (bf16 where the hardware has it), ``fp32`` or ``bf16``.
         threads: CPU threads for torch (0: all cores).
@@ -59,7 +61,7 @@ class TrainConfig:
     """
 
     architecture: Architecture = "resunet"
-    epochs: int = 60
+    epochs: int = 12
     batch_size: int = 16
     learning_rate: float = 1e-3
     min_learning_rate: float = 0.5e-6
@@ -70,6 +72,7 @@ class TrainConfig:
     levels: int = 3
     seed: int = 0
     yaw_probability: float = 0.5
+    copies_per_epoch: int = 8
     device: str = "auto"
     precision: str = "auto"
     threads: int = 0
@@ -247,22 +250,25 @@ class Trainer:
         return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16)
 
     def train_epoch(self) -> tuple[float, float]:
-        """One pass over the training models; returns (mean loss, mean IoU)."""
+        """One epoch; returns (mean loss, mean IoU) over its batches."""
         self.model.train()
-        order = self.rng.permutation(len(self.train_set))
+        copies = self.config.copies_per_epoch
+        # Sample k of model i uses symmetry k % 8: with 8 copies, each symmetry exactly once.
+        samples = self.rng.permutation(len(self.train_set) * copies)
         losses, ious = [], []
-        for start in range(0, len(order), self.config.batch_size):
-            batch = order[start : start + self.config.batch_size]
+        for start in range(0, len(samples), self.config.batch_size):
+            batch = samples[start : start + self.config.batch_size]
             if len(batch) < 2:  # batch norm needs two samples
                 continue
             pairs = [
                 augment(
-                    self.train_set.occupancy[i],
-                    self.train_set.graspable[i],
+                    self.train_set.occupancy[sample // copies],
+                    self.train_set.graspable[sample // copies],
                     self.rng,
                     yaw_probability=self.config.yaw_probability,
+                    element=int(sample % copies) % 8 if copies >= 8 else None,
                 )
-                for i in batch
+                for sample in batch
             ]
             x = self._to_tensor(np.stack([p[0] for p in pairs]))
             y = self._to_tensor(np.stack([p[1] for p in pairs]))

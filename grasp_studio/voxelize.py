@@ -124,8 +124,9 @@ def grid_transform_for(points: np.ndarray, *, resolution: int = GRID_RESOLUTION)
     ``0 .. resolution-1``; the bounding box is centred at ``resolution/2 - 0.5`` along that
     axis and at ``resolution/2 - 1`` along the others. That is what the published grids show:
     in all 451 models the longest axis spans 0..31 (or 0..30) and every shorter axis has
-    ``min + max = 29``. With this convention, voxelizing the voxel centres of a dataset grid
-    gives the same grid back, so the network sees our grids exactly as it saw its training data.
+    ``min + max = 29``, and the last slice of the longest axis holds only the one or two voxels
+    of the extreme points, as a ``floor`` of coordinates scaled to ``[0, 31]`` produces. Our
+    grids are placed in the grid exactly like the network's training data.
 
     Raises:
         VoxelizeError: if all points coincide (no extent to scale).

@@ -22,7 +22,7 @@ def train(
     arch: Literal["resunet", "unet", "encdec"] = "resunet",
     data: Path = DEFAULT_DATA,
     out: Path = Path("checkpoints/resunet"),
-    epochs: int = 60,
+    epochs: int = 12,
     batch_size: int = 16,
     base_width: int = 16,
     seed: int = 0,
@@ -32,6 +32,7 @@ def train(
     max_minutes: float = 0.0,
     resume: bool = False,
     limit_models: int = 0,
+    copies_per_epoch: int = 8,
 ) -> None:
     """Train a network with the paper's recipe (RMSprop, plateau decay, BCE, batch 16).
 
@@ -49,6 +50,7 @@ def train(
         max_minutes: Stop after the epoch that passes this wall-clock budget (0: none).
         resume: Continue from OUT.state.pt.
         limit_models: Use only the first N models of each category (0: all); for quick checks.
+        copies_per_epoch: Augmented copies of each model per epoch (8: the paper's epoch size).
     """
     import numpy as np
     from tqdm import tqdm
@@ -76,6 +78,7 @@ def train(
         seed=seed,
         device=device,
         precision=precision,
+        copies_per_epoch=copies_per_epoch,
         threads=threads,
         max_minutes=max_minutes,
     )

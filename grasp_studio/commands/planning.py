@@ -1,0 +1,256 @@
+"""``grasp-studio plan`` and ``grasp-studio bench``."""
+
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Literal
+
+import tyro
+
+from grasp_studio.errors import GraspStudioError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from grasp_studio.pipeline import PipelineResult
+
+_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_CHECKPOINT = _ROOT / "checkpoints" / "resunet.safetensors"
+DEFAULT_CHECKPOINTS = _ROOT / "checkpoints"
+DEFAULT_OBJECTS = _ROOT / "sample_objects"
+NETWORKS = ("resunet", "unet", "encdec")
+# The paper's run times (Section V; a Tesla K40m GPU machine), in milliseconds.
+PAPER_MS = {"voxelize_ms": 150.0, "predict_ms": 130.0, "plan_ms": 1320.0, "total_ms": 1600.0}
+JsonFlag = Annotated[bool, tyro.conf.arg(name="json")]
+
+
+def _object_points(path: Path, n_points: int, seed: int) -> np.ndarray:
+    from grasp_studio.objects import load_object
+
+    points, _ = load_object(path, labels=None).sample_points(n_points, seed=seed)
+    return points
+
+
+def _print_result(result: PipelineResult) -> None:
+    print(
+        f"{result.architecture}: {len(result.points)} points, "
+        f"{int(result.grid.occupancy.sum())} occupied voxels, "
+        f"{int(result.graspable_voxels.sum())} graspable (threshold {result.threshold})"
+    )
+    plan = result.plan
+    assert plan is not None
+    grasp = plan.grasp
+
+    def vector(values: np.ndarray) -> str:
+        return "(" + ", ".join(f"{v:+.4f}" for v in values) + ")"
+
+    print(
+        f"grasp ({plan.method}): candidate {plan.chosen_candidate} of {plan.n_candidates}, "
+        f"path {plan.chosen_path}, score {plan.best_scores[plan.chosen_candidate]:.1f}"
+    )
+    print(f"  position {vector(grasp.position)} m  (midway between the fingertip pads)")
+    print(f"  approach {vector(grasp.approach)}    (+z of the grasp frame)")
+    print(f"  closing  {vector(grasp.closing)}    (+y of the grasp frame)")
+    print(f"  width    {grasp.width * 100:.1f} cm")
+    reasons = ", ".join(f"{name} {count}" for name, count in plan.reason_counts().items() if count)
+    print(f"paths: {reasons}")
+    stages = ", ".join(f"{name[:-3]} {value:.1f}" for name, value in result.timings.items())
+    planner_stages = ", ".join(
+        f"{name[:-3]} {value:.1f}" for name, value in plan.timings.items() if name != "total_ms"
+    )
+    print(f"time (ms): {stages}")
+    print(f"  planner (ms): {planner_stages}")
+
+
+def plan(
+    file: tyro.conf.Positional[Path],
+    /,
+    *,
+    checkpoint: Path = DEFAULT_CHECKPOINT,
+    table_z: float = 0.0,
+    threshold: float = 0.5,
+    method: Literal["paper", "improved"] = "improved",
+    n_points: int = 20_000,
+    seed: int = 0,
+    device: str = "cpu",
+    json_output: JsonFlag = False,
+    out: Path | None = None,
+) -> None:
+    """Plan a grasp for a mesh or point-cloud file: print the grasp and the time of each stage.
+
+    The object is loaded in its resting frame (z up, metres, lowest point at z = 0), so the
+    table is at z = 0 unless told otherwise.
+
+    Args:
+        file: Mesh (OBJ, OFF, PLY, STL, GLB) or point cloud (PLY, PCD, XYZ, TXT, NPY).
+        checkpoint: Network checkpoint (.safetensors).
+        table_z: Height of the table plane in the object's frame.
+        threshold: Probability at or above which a voxel counts as graspable.
+        method: Planner: the paper's procedure or the improved one.
+        n_points: Points sampled from a mesh (a point cloud is subsampled to at most this).
+        seed: Sampling and K-means seed.
+        device: auto, cpu or cuda.
+        json_output: Print one JSON object instead of text.
+        out: Also write the whole plan (every intermediate) to this .npz file.
+    """
+    from grasp_studio.pipeline import run_pipeline
+    from grasp_studio.planner import PlannerConfig
+    from grasp_studio.predict import Predictor
+
+    if n_points < 1:
+        raise GraspStudioError(f"--n-points must be at least 1, got {n_points}")
+    points = _object_points(file, n_points, seed)
+    predictor = Predictor.from_checkpoint(checkpoint, device=device)
+    result = run_pipeline(
+        points,
+        predictor,
+        table_z=table_z,
+        threshold=threshold,
+        planner=PlannerConfig(method=method),
+        seed=seed,
+    )
+    if result.error is not None:
+        raise result.error
+    assert result.plan is not None
+    if out is not None:
+        result.plan.to_npz(out)
+    if json_output:
+        print(json.dumps({"file": str(file), **result.summary()}))
+    else:
+        _print_result(result)
+        if out is not None:
+            print(f"plan written to {out}")
+
+
+def _sample_object_points(objects: Path, n_points: int) -> dict[str, np.ndarray]:
+    """Points of the sample objects (one per category), else of generated ones."""
+    from grasp_studio.objects import KNOWN_CATEGORIES, generate_object, list_object_files
+
+    found: dict[str, np.ndarray] = {}
+    if objects.is_dir():
+        for path in list_object_files(objects):
+            if path.name.endswith(".labels.npz"):
+                continue
+            category = path.stem.split("-")[0]
+            if category in KNOWN_CATEGORIES and category not in found:
+                found[path.stem] = _object_points(path, n_points, 0)
+                if len(found) == len(KNOWN_CATEGORIES):
+                    break
+    if not found:
+        for category in KNOWN_CATEGORIES:
+            found[f"{category} (generated)"], _ = generate_object(category, 0).sample_points(
+                n_points, seed=0
+            )
+    return found
+
+
+def bench(
+    *,
+    checkpoints: Path = DEFAULT_CHECKPOINTS,
+    objects: Path = DEFAULT_OBJECTS,
+    repeats: int = 20,
+    warmup: int = 3,
+    n_points: int = 20_000,
+    method: Literal["paper", "improved"] = "improved",
+    threshold: float = 0.5,
+    device: str = "cpu",
+    threads: int = 0,
+    json_output: JsonFlag = False,
+) -> None:
+    """Time the chain (voxelize, predict, plan, total) per network; medians after a warm-up.
+
+    Runs every sample object (one per known category) ``repeats`` times for each network whose
+    checkpoint exists, and prints the medians beside the paper's figures (measured on other
+    hardware: a Tesla K40m GPU machine). Wall-clock and CPU-time medians both: on a busy
+    machine the wall clock also counts the time spent waiting for a core.
+
+    Args:
+        checkpoints: Folder holding resunet/unet/encdec .safetensors.
+        objects: Folder of sample objects (generated objects stand in if it has none).
+        repeats: Timed runs per object and network.
+        warmup: Untimed runs per object and network first.
+        n_points: Points per object.
+        method: Planner method timed.
+        threshold: Graspable probability threshold.
+        device: auto, cpu or cuda.
+        threads: Torch CPU threads (0: leave torch's default).
+        json_output: Print one JSON object instead of a table.
+    """
+    import os
+
+    import torch
+
+    from grasp_studio.pipeline import run_pipeline
+    from grasp_studio.planner import PlannerConfig
+    from grasp_studio.predict import Predictor
+
+    if repeats < 1 or warmup < 0 or threads < 0:
+        raise GraspStudioError("need --repeats >= 1, --warmup >= 0 and --threads >= 0")
+    if threads:
+        torch.set_num_threads(threads)
+    available = [name for name in NETWORKS if (checkpoints / f"{name}.safetensors").is_file()]
+    if not available:
+        raise GraspStudioError(f"{checkpoints}: no resunet/unet/encdec .safetensors checkpoint")
+    samples = _sample_object_points(objects, n_points)
+    config = PlannerConfig(method=method)
+    wall: dict[str, dict[str, float]] = {}
+    cpu: dict[str, dict[str, float]] = {}
+    failures: dict[str, int] = {}
+    for name in available:
+        predictor = Predictor.from_checkpoint(checkpoints / f"{name}.safetensors", device=device)
+        runs: dict[str, list[float]] = {key: [] for key in PAPER_MS}
+        cpu_runs: dict[str, list[float]] = {key: [] for key in PAPER_MS}
+        failures[name] = 0
+        for points in samples.values():
+            for index in range(warmup + repeats):
+                result = run_pipeline(
+                    points, predictor, table_z=0.0, threshold=threshold, planner=config
+                )
+                if index < warmup:
+                    continue
+                failures[name] += result.error is not None
+                for key in runs:
+                    runs[key].append(result.timings[key])
+                    cpu_runs[key].append(result.cpu_timings[key])
+        wall[name] = {key: statistics.median(values) for key, values in runs.items()}
+        cpu[name] = {key: statistics.median(values) for key, values in cpu_runs.items()}
+    network = "resunet" if "resunet" in wall else available[0]
+    report = {
+        **wall[network],
+        "cpu_ms": cpu[network],
+        "network": network,
+        "per_network": wall,
+        "per_network_cpu_ms": cpu,
+        "failed_plans": failures,
+        "objects": list(samples),
+        "n_points": n_points,
+        "repeats": repeats,
+        "method": method,
+        "torch_threads": torch.get_num_threads(),
+        "load_average": os.getloadavg()[0],
+        "paper_ms": PAPER_MS,
+        "paper_hardware": "Tesla K40m GPU machine (other hardware)",
+    }
+    if json_output:
+        print(json.dumps(report))
+        return
+    print(
+        f"{len(samples)} objects × {repeats} runs, {n_points} points, planner {method}, "
+        f"{torch.get_num_threads()} torch threads, load average {os.getloadavg()[0]:.1f}; "
+        "medians in ms, wall clock (CPU time)"
+    )
+    print(f"{'stage':<10}" + "".join(f"{name:>18}" for name in available) + f"{'paper*':>10}")
+    for key in PAPER_MS:
+        row = "".join(
+            f"{f'{wall[name][key]:.1f} ({cpu[name][key]:.1f})':>18}" for name in available
+        )
+        print(f"{key[:-3]:<10}{row}{PAPER_MS[key]:>10.0f}")
+    print(
+        "* the paper's Res-U-Net figures (0.15 / 0.13 / 1.32 / 1.60 s) on other hardware "
+        "(a Tesla K40m GPU machine); its voxelize time includes perception."
+    )
+    if any(failures.values()):
+        print(f"plans that failed (no graspable or no feasible path): {failures}", file=sys.stderr)

@@ -1,0 +1,357 @@
+"""``grasp-studio trials`` and ``grasp-studio sweep``: simulated grasp trials, the paper's Table I
+and its robustness figure (Fig. 9)."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Literal
+
+import tyro
+
+from grasp_studio.errors import GraspStudioError
+
+if TYPE_CHECKING:
+    from grasp_studio.objects import GraspObject
+    from grasp_studio.simulation import TrialConfig, TrialResult
+    from grasp_studio.simulation.batch import TrialsSummary
+
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "resunet.safetensors"
+GENERATED_DEFAULT_PER_CATEGORY = 50
+
+JsonFlag = Annotated[bool, tyro.conf.arg(name="json")]
+
+
+def load_trial_objects(
+    spec: str, *, size: float | None = None, per_category: int = 0
+) -> list[GraspObject]:
+    """Objects named by ``--objects``.
+
+    ``generated`` (50 per known category, the paper's 250 trials) or ``generated:K``; a file or
+    folder in the paper's dataset layout (every model an object); a folder of mesh files; or one
+    mesh file. ``per_category`` > 0 keeps the first that many objects of each category.
+
+    Raises:
+        GraspStudioError: nothing usable at ``spec``.
+    """
+    from grasp_studio.objects import (
+        KNOWN_CATEGORIES,
+        generate_object,
+        list_object_files,
+        load_object,
+    )
+    from grasp_studio.objects.records import LABEL_SUFFIX
+
+    if spec == "generated" or spec.startswith("generated:"):
+        count_text = spec.partition(":")[2] or str(GENERATED_DEFAULT_PER_CATEGORY)
+        if not count_text.isdigit() or int(count_text) < 1:
+            raise GraspStudioError(f"--objects {spec}: use generated or generated:K with K ≥ 1")
+        count = int(count_text)
+        objects = [generate_object(c, s, size=size) for c in KNOWN_CATEGORIES for s in range(count)]
+    else:
+        path = Path(spec)
+        if not path.exists():
+            raise GraspStudioError(f"{path}: no such file or folder")
+        dataset_like = path.suffix == ".zip" or (
+            path.name.endswith(".npy") and "_point_cloud_" in path.name
+        )
+        if path.is_dir() and any(path.rglob("*_point_cloud_models.npy")):
+            dataset_like = True
+        if dataset_like:
+            objects = _dataset_objects(path, size=size, per_category=per_category)
+        elif path.is_dir():
+            files = [f for f in list_object_files(path) if not f.name.endswith(LABEL_SUFFIX)]
+            objects = [load_object(f, size=size) for f in files]
+        else:
+            objects = [load_object(path, size=size)]
+    if per_category > 0:
+        kept: dict[str | None, int] = {}
+        selected = []
+        for obj in objects:
+            if kept.get(obj.category, 0) < per_category:
+                kept[obj.category] = kept.get(obj.category, 0) + 1
+                selected.append(obj)
+        objects = selected
+    missing = [o.name for o in objects if o.mesh is None]
+    if missing:
+        raise GraspStudioError(f"{missing[0]}: a point cloud without a mesh cannot be simulated")
+    if not objects:
+        raise GraspStudioError(f"--objects {spec}: no objects found")
+    return objects
+
+
+def _dataset_objects(path: Path, *, size: float | None, per_category: int) -> list[GraspObject]:
+    """Dataset models as objects; with ``per_category`` only the first that many are meshed."""
+    from grasp_studio.objects import ObjectLoadError, load_dataset_objects
+
+    if per_category > 0:
+        try:
+            return load_dataset_objects(path, size=size, indices=range(per_category))
+        except ObjectLoadError:
+            pass  # a category has fewer models: mesh them all and keep the first ones below
+    return load_dataset_objects(path, size=size)
+
+
+def _trial_config(
+    perception: str, density: float, noise: float, planner: str, collision: str
+) -> TrialConfig:
+    from grasp_studio.planner import PlannerConfig
+    from grasp_studio.simulation import PhysicsConfig, TrialConfig
+
+    return TrialConfig(
+        perception=perception,  # type: ignore[arg-type]
+        density=density,
+        noise=noise,
+        planner=PlannerConfig(method=planner),  # type: ignore[arg-type]
+        physics=PhysicsConfig(collision=collision),  # type: ignore[arg-type]
+    )
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(handle, "w") as stream:
+        stream.write(text)
+    os.replace(temporary, path)
+
+
+def _run_batch(
+    objects: list[GraspObject],
+    checkpoint: Path,
+    config: TrialConfig,
+    *,
+    trials_per_object: int,
+    seed: int,
+    workers: int,
+    backend: str,
+    ray_address: str | None,
+    label: str,
+    on_result: Callable[[TrialResult], None] | None = None,
+) -> TrialsSummary:
+    from tqdm import tqdm
+
+    from grasp_studio.simulation.batch import run_trials
+
+    bar = tqdm(total=len(objects) * trials_per_object, desc=label, unit="trial", file=sys.stderr)
+    successes = 0
+
+    def report(result: TrialResult) -> None:
+        nonlocal successes
+        successes += int(result.success)
+        bar.update(1)
+        bar.set_postfix(success=f"{successes / bar.n:.2f}")
+        if on_result is not None:
+            on_result(result)
+
+    try:
+        return run_trials(
+            objects,
+            checkpoint,
+            trials_per_object=trials_per_object,
+            seed=seed,
+            config=config,
+            workers=workers,
+            backend=backend,
+            ray_address=ray_address,
+            progress=report,  # type: ignore[arg-type]
+        )
+    finally:
+        bar.close()
+
+
+def trials(
+    *,
+    objects: str,
+    trials_per_object: int = 1,
+    n: int = 0,
+    per_category: int = 0,
+    seed: int = 0,
+    density: float = 1.0,
+    noise: float = 0.0,
+    perception: Literal["cameras", "complete"] = "cameras",
+    checkpoint: Path = DEFAULT_CHECKPOINT,
+    planner: Literal["paper", "improved"] = "improved",
+    collision: Literal["voxels", "vhacd"] = "voxels",
+    size: float | None = None,
+    workers: int = 1,
+    backend: Literal["local", "ray"] = "local",
+    ray_address: str | None = None,
+    json_output: JsonFlag = False,
+    out: Path | None = None,
+    replays: bool = False,
+) -> None:
+    """Simulated grasp trials: place, perceive, predict, plan, grasp, lift, shake, judge.
+
+    Args:
+        objects: A folder of meshes (with label files), one mesh file, a file or folder in the
+            paper's dataset layout (every model an object), or generated / generated:K (K
+            generated objects per known category; generated = 50 each).
+        trials_per_object: Trials per object (different seeds).
+        n: Run exactly N trials, cycling through the objects (overrides trials-per-object).
+        per_category: Keep only the first M objects of each category (0: all).
+        seed: Base seed; trial k of object i uses seed + i * trials_per_object + k.
+        density: Fraction of perceived points kept (paper: 1.0 … 0.5).
+        noise: Gaussian noise σ in voxels of the 32³ grid (paper: 0.3, 0.6, 0.9).
+        perception: cameras (simulated depth cameras) or complete (the whole surface).
+        checkpoint: Network checkpoint (.safetensors).
+        planner: paper (the paper's procedure) or improved.
+        collision: Object collision shapes: voxels (merged boxes) or vhacd.
+        size: Longest side in metres for every object (default: the size rule).
+        workers: Parallel worker processes (or Ray actors).
+        backend: local (process pool) or ray.
+        ray_address: Address of a Ray cluster (default: a local Ray).
+        json_output: Print one JSON object: success_rate, per_category, failure_modes, n_trials.
+        out: Folder for trials.jsonl (one line per trial) and summary.json.
+        replays: With --out, also write every trial's replay under OUT/replays/.
+    """
+    loaded = load_trial_objects(objects, size=size, per_category=per_category)
+    if n > 0:
+        loaded = [loaded[j % len(loaded)] for j in range(n)]
+        trials_per_object = 1
+    config = _trial_config(perception, density, noise, planner, collision)
+    lines: list[str] = []
+
+    def keep(result: TrialResult) -> None:
+        lines.append(result.to_json_line())
+        if out is not None and replays:
+            result.replay.save(out / "replays" / f"{result.object_name}-seed{result.seed}")
+
+    summary = _run_batch(
+        loaded,
+        checkpoint,
+        config,
+        trials_per_object=trials_per_object,
+        seed=seed,
+        workers=workers,
+        backend=backend,
+        ray_address=ray_address,
+        label="trials",
+        on_result=keep,
+    )
+    if out is not None:
+        _atomic_text(out / "trials.jsonl", "".join(line + "\n" for line in lines))
+        _atomic_text(out / "summary.json", json.dumps(summary.to_json(), indent=1))
+    if json_output:
+        print(json.dumps(summary.to_json()))
+        return
+    print(summary.table())
+    timings = summary.median_timings()
+    print("median ms per trial: " + ", ".join(f"{k} {v:.0f}" for k, v in timings.items()))
+    print(f"{summary.n_trials} trials in {summary.wall_s:.1f} s with {workers} worker(s)")
+
+
+def _float_list(text: str, name: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise GraspStudioError(f"--{name} must be comma-separated numbers, got {text!r}") from None
+    return values
+
+
+def sweep(
+    *,
+    objects: str,
+    density: str = "1.0,0.9,0.8,0.7,0.6,0.5",
+    noise: str = "0,0.3,0.6,0.9",
+    trials_per_object: int = 1,
+    per_category: int = 0,
+    seed: int = 0,
+    perception: Literal["cameras", "complete"] = "cameras",
+    checkpoint: Path = DEFAULT_CHECKPOINT,
+    planner: Literal["paper", "improved"] = "improved",
+    collision: Literal["voxels", "vhacd"] = "voxels",
+    size: float | None = None,
+    workers: int = 1,
+    backend: Literal["local", "ray"] = "local",
+    ray_address: str | None = None,
+    json_output: JsonFlag = False,
+    out: Path = Path("sweep"),
+) -> None:
+    """Robustness sweep (the paper's Fig. 9): success rate vs point density and vs noise.
+
+    Args:
+        objects: As for trials (folder, file, dataset layout, generated / generated:K).
+        density: Comma-separated densities to test (noise 0).
+        noise: Comma-separated noise σ in voxels of the 32³ grid to test (density 1).
+        trials_per_object: Trials per object and setting.
+        per_category: Keep only the first M objects of each category (0: all).
+        seed: Base seed (the same trials at every setting).
+        perception: cameras or complete.
+        checkpoint: Network checkpoint.
+        planner: paper or improved.
+        collision: voxels or vhacd.
+        size: Longest side in metres for every object.
+        workers: Parallel workers.
+        backend: local or ray.
+        ray_address: Ray cluster address.
+        json_output: Print the sweep as one JSON object.
+        out: Folder for sweep.json and sweep.png.
+    """
+    loaded = load_trial_objects(objects, size=size, per_category=per_category)
+    settings = [("density", v) for v in _float_list(density, "density")]
+    settings += [("noise", v) for v in _float_list(noise, "noise")]
+    if not settings:
+        raise GraspStudioError("nothing to sweep: give --density and/or --noise values")
+    rows: dict[str, list[dict[str, object]]] = {"density": [], "noise": []}
+    for knob, value in settings:
+        config = _trial_config(
+            perception,
+            value if knob == "density" else 1.0,
+            value if knob == "noise" else 0.0,
+            planner,
+            collision,
+        )
+        summary = _run_batch(
+            loaded,
+            checkpoint,
+            config,
+            trials_per_object=trials_per_object,
+            seed=seed,
+            workers=workers,
+            backend=backend,
+            ray_address=ray_address,
+            label=f"{knob} {value:g}",
+        )
+        rows[knob].append({"value": value, **summary.to_json()})
+    result = {"n_objects": len(loaded), "trials_per_object": trials_per_object, **rows}
+    _atomic_text(out / "sweep.json", json.dumps(result, indent=1))
+    _plot_sweep(rows, out / "sweep.png")
+    if json_output:
+        print(json.dumps(result))
+        return
+    print(f"{'knob':<9}{'value':>7}{'success':>10}{'trials':>8}")
+    for knob, entries in rows.items():
+        for entry in entries:
+            print(
+                f"{knob:<9}{entry['value']:>7g}{entry['success_rate']:>10.3f}{entry['n_trials']:>8}"
+            )
+    print(f"wrote {out / 'sweep.json'} and {out / 'sweep.png'}")
+
+
+def _plot_sweep(rows: dict[str, list[dict[str, object]]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, 2, figsize=(9, 3.5), sharey=True)
+    labels = {"density": "point density (fraction kept)", "noise": "Gaussian noise σ (voxels)"}
+    for axis, (knob, entries) in zip(axes, rows.items(), strict=True):
+        axis.plot([e["value"] for e in entries], [e["success_rate"] for e in entries], "o-")
+        axis.set_xlabel(labels[knob])
+        axis.set_ylim(0.0, 1.0)
+        axis.grid(alpha=0.3)
+        if knob == "density":
+            axis.invert_xaxis()
+    axes[0].set_ylabel("grasp success rate")
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
+    os.close(handle)
+    figure.savefig(temporary, dpi=120)
+    plt.close(figure)
+    os.replace(temporary, path)

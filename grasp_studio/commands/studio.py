@@ -1,0 +1,60 @@
+"""``grasp-studio app`` (and bare ``grasp-studio``): serve the browser studio."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def app(
+    *,
+    objects: Path = REPO_ROOT / "sample_objects",
+    checkpoint: Path | None = None,
+    checkpoints: Path = REPO_ROOT / "checkpoints",
+    labels_dir: Path | None = None,
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    points: int = 20_000,
+) -> None:
+    """Serve the studio in the browser: paint labels, predict, plan and replay grasps.
+
+    Args:
+        objects: Folder of objects to offer (meshes, point clouds, label files).
+        checkpoint: Res-U-Net checkpoint to use (default: CHECKPOINTS/resunet.safetensors).
+        checkpoints: Folder with resunet / unet / encdec .safetensors (for the network menu).
+        labels_dir: Where labels of read-only objects and autosaves go
+            (default: ~/.local/share/grasp_studio/labels).
+        host: Interface to bind; 127.0.0.1 keeps the studio on this machine.
+        port: TCP port (the next free one is taken if busy; 0: any free port).
+        points: Points sampled per mesh for painting.
+    """
+    from grasp_studio.errors import GraspStudioError
+    from grasp_studio.studio.app import Studio, StudioConfig
+
+    if not objects.is_dir():
+        raise GraspStudioError(f"{objects}: not a folder of objects")
+    if checkpoint is not None and not checkpoint.is_file():
+        raise GraspStudioError(f"{checkpoint}: no such checkpoint file")
+    if points < 1000:
+        raise GraspStudioError(f"--points must be at least 1000, got {points}")
+    studio = Studio(
+        StudioConfig(
+            objects_dir=objects,
+            checkpoint_dir=checkpoints,
+            checkpoint=checkpoint,
+            labels_dir=labels_dir,
+            host=host,
+            port=port,
+            point_count=points,
+        )
+    )
+    print(f"grasp studio: {studio.url}  (Ctrl+C to stop)", flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        studio.stop()

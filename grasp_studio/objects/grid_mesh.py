@@ -1,0 +1,320 @@
+"""The paper's voxel models as meshes (voxel boxes or a marching-cubes surface), with face labels.
+
+Any model of a file in the dataset layout becomes a :class:`GraspObject` that the studio can
+show and the simulator can drop on its table.
+"""
+
+from __future__ import annotations
+
+import math
+import zipfile
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import trimesh
+from scipy import ndimage
+
+from grasp_studio.dataset import LABELS_SUFFIX, MODELS_SUFFIX, load_grid_array
+from grasp_studio.objects.records import (
+    GraspObject,
+    ObjectLoadError,
+    physical_size,
+    resting_offset,
+)
+
+
+def _binary_grid(array: np.ndarray, what: str) -> np.ndarray:
+    grid = np.asarray(array)
+    if grid.ndim != 3 or len(set(grid.shape)) != 1:
+        raise ObjectLoadError(f"{what} must be a cubic (R, R, R) grid, got shape {grid.shape}")
+    if grid.dtype != bool:
+        if not np.issubdtype(grid.dtype, np.number) or not np.isfinite(grid).all():
+            raise ObjectLoadError(f"{what} must hold finite numbers (0/1)")
+        grid = grid > 0.5
+    return grid
+
+
+# Exposed voxel faces are pulled this far (in voxels) into their own voxel, so that points
+# sampled on them voxelize back into that voxel and not into its empty neighbour (a voxel box's
+# surface lies exactly on the grid lines otherwise).
+_BOX_INSET = 0.02
+# Unit-square corners of the face on each side of a voxel, wound so that normals point out:
+# (axis, side) → 4 corners.
+_FACE_CORNERS = {
+    (axis, side): np.roll(
+        np.array([[side, 0, 0], [side, 1, 0], [side, 1, 1], [side, 0, 1]], dtype=np.float64)[
+            :: (1 if side else -1)
+        ],
+        axis,
+        axis=1,
+    )
+    for axis in range(3)
+    for side in (0, 1)
+}
+
+
+def _match_dataset_framing(corners: np.ndarray, voxels: np.ndarray, resolution: int) -> None:
+    """Move the first/last voxel layers (in place) so the paper's shift-and-resize re-frames them.
+
+    The dataset's voxelizer (:func:`grasp_studio.voxelize.grid_transform_for`) puts the far end
+    of the longest side exactly at the start of the last voxel, so that voxel holds only the
+    extreme points: that layer is flattened onto its start plane. It centres every shorter
+    side at index ``R/2 - 1`` and clips what falls below 0 (min + max = R - 3 otherwise): a
+    clipped side gets its end layers stretched so that its box is centred there again. Without this,
+    sampling the boxes and voxelizing shifts such grids by half a voxel.
+    """
+    low, high = voxels.min(axis=0), voxels.max(axis=0)
+    longest = int(np.argmax(high - low))
+    centre_sum = resolution - 2  # lo + hi of a shorter side's box, centred at index R/2 - 1
+    for axis in range(3):
+        first, last = int(low[axis]), int(high[axis])
+        if last == first:
+            continue
+        if axis == longest:
+            if last != resolution - 1:
+                continue
+            new_low, new_high = float(first), float(last)
+        elif first + last == centre_sum - 1:
+            continue
+        elif first == 0 and first + last > centre_sum - 1:
+            new_high = last + 0.5
+            new_low = centre_sum - new_high
+        elif last == resolution - 1 and first + last < centre_sum - 1:
+            new_low = first + 0.5
+            new_high = centre_sum - new_low
+        else:
+            continue
+        values = corners[..., axis]
+        in_first = values < first + 1
+        in_last = values > last
+        values[in_first] = new_low + (values[in_first] - first) * (first + 1 - new_low)
+        values[in_last] = last + (values[in_last] - last) * (new_high - last)
+
+
+def _voxel_box_mesh(occupied: np.ndarray) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """The exposed faces of every occupied voxel, each inset by :data:`_BOX_INSET`.
+
+    Returns:
+        The mesh (grid units: voxel (i, j, k) spans [i, i+1) etc.) and, per face, the index
+        (into ``np.argwhere(occupied)``) of the voxel it belongs to.
+    """
+    padded = np.pad(occupied, 1)
+    voxels = np.argwhere(occupied)
+    quads, owners = [], []
+    for (axis, side), corners in _FACE_CORNERS.items():
+        step = np.zeros(3, dtype=np.int64)
+        step[axis] = 1 if side else -1
+        neighbour = voxels + 1 + step
+        exposed = ~padded[neighbour[:, 0], neighbour[:, 1], neighbour[:, 2]]
+        inset = 0.5 + (corners - 0.5) * (1.0 - 2.0 * _BOX_INSET)
+        quads.append(voxels[exposed][:, None, :] + inset[None])
+        owners.append(np.flatnonzero(exposed))
+    corners = np.concatenate(quads)  # (Q, 4, 3)
+    owner = np.concatenate(owners)
+    _match_dataset_framing(corners, voxels, occupied.shape[0])
+    base = 4 * np.arange(len(corners))[:, None]
+    faces = np.concatenate([base + np.array([0, 1, 2]), base + np.array([0, 2, 3])])
+    mesh = trimesh.Trimesh(vertices=corners.reshape(-1, 3), faces=faces, process=False)
+    return mesh, np.concatenate([owner, owner])
+
+
+def _smooth_mesh(occupied: np.ndarray) -> trimesh.Trimesh:
+    """A closed marching-cubes surface of the grid after bridging one-voxel sampling gaps."""
+    from skimage.measure import marching_cubes
+
+    cross = ndimage.generate_binary_structure(3, 1)
+    closed = ndimage.binary_closing(np.pad(occupied, 2), structure=cross)[2:-2, 2:-2, 2:-2]
+    padded = np.pad(closed | occupied, 1).astype(np.float32)
+    vertices, faces, _, _ = marching_cubes(padded, level=0.5, allow_degenerate=False)
+    # Padded index p is voxel p - 1 and voxel i spans [i, i + 1): its centre is at i + 0.5.
+    return trimesh.Trimesh(vertices=vertices - 0.5, faces=faces[:, ::-1], process=True)
+
+
+def grid_to_object(
+    occupancy: np.ndarray,
+    graspable: np.ndarray | None,
+    *,
+    category: str | None,
+    size: float | None = None,
+    name: str = "",
+    source: str = "grid",
+    method: Literal["boxes", "smooth"] = "boxes",
+) -> GraspObject:
+    """Turn an occupancy grid (and its graspable grid) into a labelled mesh object.
+
+    Methods:
+
+    * ``"boxes"`` (default): the exposed faces of the occupied voxels, each face labelled by
+      its voxel. Sampling it densely and voxelizing with the paper's shift-and-resize gives
+      back the original grid (over the 451 dataset models: occupancy IoU mean 0.986, median
+      0.998; labels mean 0.982), so a dataset model in the simulator shows the network the
+      input it was evaluated on. The dataset grids come from sparse point clouds, so the boxes
+      of one model need not be connected.
+    * ``"smooth"``: a closed marching-cubes surface after a morphological closing that bridges
+      one-voxel gaps; faces take the label of the nearest occupied voxel. Nicer to look at, but
+      it re-voxelizes thicker than the original grid (occupancy IoU mean 0.49).
+
+    The mesh is scaled so that its longest side is the category's size
+    (:func:`physical_size`; voxel units are not metres, so an unknown category gets the
+    default size) and put in the resting frame. Grid axes (i, j, k) are (x, y, z).
+
+    Args:
+        occupancy: (R, R, R) 0/1 or bool grid.
+        graspable: (R, R, R) 0/1 or bool grid (inside ``occupancy``), or None if unlabelled.
+        category: Category name (sets the default size) or None.
+        size: Longest side in metres; overrides the default.
+        name: Display name.
+        source: Provenance string stored in the record.
+        method: ``"boxes"`` or ``"smooth"``.
+
+    Raises:
+        ObjectLoadError: wrong shape, non-binary values or an empty grid.
+    """
+    occupied = _binary_grid(occupancy, "occupancy")
+    if not occupied.any():
+        raise ObjectLoadError(f"{name or 'grid'}: the occupancy grid is empty")
+    labelled = None
+    if graspable is not None:
+        labelled = _binary_grid(graspable, "graspable")
+        if labelled.shape != occupied.shape:
+            raise ObjectLoadError(
+                f"graspable grid shape {labelled.shape} differs from occupancy {occupied.shape}"
+            )
+    if method == "boxes":
+        mesh, owner = _voxel_box_mesh(occupied)
+        face_voxels = np.argwhere(occupied)[owner].T
+    elif method == "smooth":
+        mesh = _smooth_mesh(occupied)
+        # Nearest occupied voxel of every grid cell, then the cell each face centre lies in.
+        _, nearest = ndimage.distance_transform_edt(~occupied, return_indices=True)
+        cell = np.clip(np.floor(mesh.triangles_center).astype(np.int64), 0, occupied.shape[0] - 1)
+        face_voxels = nearest[:, cell[:, 0], cell[:, 1], cell[:, 2]]
+    else:
+        raise ObjectLoadError(f"unknown grid mesh method {method!r}; choose boxes or smooth")
+    face_labels = None if labelled is None else labelled[tuple(face_voxels)]
+    # Voxel units are not metres: an unknown category gets the default size, never "its own".
+    object_size = physical_size(category, math.nan, override=size)
+    vertices = mesh.vertices * (object_size / float(mesh.extents.max()))
+    mesh.vertices = vertices + resting_offset(vertices)
+    return GraspObject(
+        name=name or (category or "grid"),
+        category=category,
+        mesh=mesh,
+        points=None,
+        face_labels=face_labels,
+        point_labels=None,
+        size=object_size,
+        source=source,
+        sample_count=None,  # dense: every box face gets points, so the grid comes back whole
+    )
+
+
+def _dataset_members(path: Path) -> dict[str, tuple[Path, str | None]]:
+    """Category → (file, zip member or None) of every ``*_point_cloud_models.npy`` in ``path``."""
+    if not path.exists():
+        raise ObjectLoadError(f"{path}: no such file or folder")
+    found: dict[str, tuple[Path, str | None]] = {}
+    if path.is_dir():
+        for file in sorted(path.rglob(f"*{MODELS_SUFFIX}")):
+            found[file.name[: -len(MODELS_SUFFIX)]] = (file, None)
+    elif path.name.endswith((MODELS_SUFFIX, LABELS_SUFFIX)):
+        suffix = MODELS_SUFFIX if path.name.endswith(MODELS_SUFFIX) else LABELS_SUFFIX
+        category = path.name[: -len(suffix)]
+        found[category] = (path.with_name(category + MODELS_SUFFIX), None)
+    else:
+        try:
+            with zipfile.ZipFile(path) as archive:
+                for member in archive.namelist():
+                    name = Path(member).name
+                    if name.endswith(MODELS_SUFFIX) and not member.startswith("__MACOSX"):
+                        found[name[: -len(MODELS_SUFFIX)]] = (path, member)
+        except zipfile.BadZipFile:
+            raise ObjectLoadError(f"{path}: not a zip file, a folder or a dataset .npy") from None
+    if not found:
+        raise ObjectLoadError(f"{path}: no *{MODELS_SUFFIX} files found")
+    return found
+
+
+def _read_grids(file: Path, member: str | None, category: str) -> tuple[np.ndarray, np.ndarray]:
+    """Both grids of one category; the dataset loader's checks (shape, 0/1) apply."""
+    labels_name = category + LABELS_SUFFIX
+    if member is None:
+        partner = file.with_name(labels_name)
+        if not file.is_file() or not partner.is_file():
+            missing = file if not file.is_file() else partner
+            raise ObjectLoadError(f"{missing}: missing (dataset files come in pairs)")
+        occupancy = load_grid_array(file.name, file)
+        graspable = load_grid_array(labels_name, partner)
+    else:
+        with zipfile.ZipFile(file) as archive:
+            partner_member = member[: -len(MODELS_SUFFIX)] + LABELS_SUFFIX
+            if partner_member not in archive.namelist():
+                raise ObjectLoadError(f"{file}: {labels_name} is missing from the zip")
+            occupancy = load_grid_array(Path(member).name, archive.read(member))
+            graspable = load_grid_array(labels_name, archive.read(partner_member))
+    if occupancy.shape != graspable.shape:
+        raise ObjectLoadError(
+            f"{labels_name}: shape {graspable.shape} differs from models {occupancy.shape}"
+        )
+    return occupancy, graspable
+
+
+def load_dataset_objects(
+    path: str | Path,
+    *,
+    categories: Iterable[str] | None = None,
+    indices: Iterable[int] | None = None,
+    size: float | None = None,
+    method: Literal["boxes", "smooth"] = "boxes",
+) -> list[GraspObject]:
+    """Models of a file set in the paper's dataset layout, as labelled mesh objects.
+
+    Args:
+        path: A dataset zip, a folder, or one ``{category}_point_cloud_models.npy`` (or its
+            ``_grasp_affordance.npy`` partner).
+        categories: Only these categories (default: all found).
+        indices: Only these model indices within each category's file (default: all).
+        size: Longest side in metres for every object (default: per category).
+        method: Mesh construction, see :func:`grid_to_object`.
+
+    Returns:
+        Objects named ``{category}-{index:04d}`` with source ``dataset:<file>:<index>``.
+
+    Raises:
+        ObjectLoadError: missing files, unknown category, index out of range.
+        DatasetError: a file that is not a (N, 32, 32, 32) 0/1 array (also a GraspStudioError).
+    """
+    path = Path(path)
+    members = _dataset_members(path)
+    wanted = sorted(members) if categories is None else list(categories)
+    unknown = [c for c in wanted if c not in members]
+    if unknown:
+        raise ObjectLoadError(
+            f"{path}: no category {unknown[0]!r} (found: {', '.join(sorted(members))})"
+        )
+    objects = []
+    for category in wanted:
+        file, member = members[category]
+        occupancy, graspable = _read_grids(file, member, category)
+        chosen = range(len(occupancy)) if indices is None else list(indices)
+        for index in chosen:
+            if not 0 <= index < len(occupancy):
+                raise ObjectLoadError(
+                    f"{category}{MODELS_SUFFIX}: index {index} out of range "
+                    f"(0..{len(occupancy) - 1})"
+                )
+            label = member or file.name
+            objects.append(
+                grid_to_object(
+                    occupancy[index],
+                    graspable[index],
+                    category=category,
+                    size=size,
+                    name=f"{category}-{index:04d}",
+                    source=f"dataset:{Path(label).name}:{index}",
+                    method=method,
+                )
+            )
+    return objects

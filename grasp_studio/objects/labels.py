@@ -1,0 +1,239 @@
+"""Label files (per-point and per-face graspable labels) and export to the paper's dataset layout.
+
+A label file is a ``.npz`` archive (no pickles) with::
+
+    points       (N, 3) float64   points in the object's resting frame, metres
+    labels       (N,)   bool      graspable per point
+    face_labels  (F,)   bool      optional, graspable per mesh face
+    metadata     ()     str       JSON object (category, size, source, ...)
+
+Saving then loading gives back exactly the same arrays and metadata.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import uuid
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+import numpy as np
+
+from grasp_studio.dataset import LABELS_SUFFIX, MODELS_SUFFIX
+from grasp_studio.objects.records import (
+    DATASET_POINTS,
+    GraspObject,
+    LabelFile,
+    ObjectLoadError,
+    check_name,
+)
+from grasp_studio.voxelize import GRID_RESOLUTION, check_points, voxelize_points
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> Path:
+    """Write ``data`` to a temporary file beside ``path``, then rename it over ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # open(..., "xb") (unlike mkstemp's 0600) gives the usual umask permissions.
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp")
+    try:
+        with open(temporary, "xb") as file:
+            file.write(data)
+        os.replace(temporary, path)
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _bool_vector(values: np.ndarray, length: int | None, what: str) -> np.ndarray:
+    array = np.asarray(values)
+    if array.ndim != 1 or (length is not None and len(array) != length):
+        expected = f"({length},)" if length is not None else "(N,)"
+        raise ObjectLoadError(f"{what} must have shape {expected}, got {array.shape}")
+    if array.dtype != bool and not np.isin(np.unique(array), (0, 1)).all():
+        raise ObjectLoadError(f"{what} must be boolean (0/1)")
+    return array.astype(bool)
+
+
+def save_labels(
+    path: str | Path,
+    points: np.ndarray,
+    labels: np.ndarray,
+    *,
+    face_labels: np.ndarray | None = None,
+    metadata: Mapping[str, object] | None = None,
+) -> Path:
+    """Write a label file atomically (temporary file, then rename).
+
+    Args:
+        path: Destination, conventionally ``<object stem>.labels.npz`` beside the object file.
+        points: (N, 3) finite points the labels refer to.
+        labels: (N,) bool graspable per point.
+        face_labels: (F,) bool per mesh face, optional.
+        metadata: JSON-serialisable dict stored alongside.
+
+    Returns:
+        The path written.
+
+    Raises:
+        ObjectLoadError: wrong shapes, non-boolean labels, metadata that is not JSON.
+        VoxelizeError: points of the wrong shape or with NaN (also a GraspStudioError).
+    """
+    points = check_points(points, name="label points")
+    labels = _bool_vector(labels, len(points), "labels")
+    arrays: dict[str, np.ndarray] = {"points": points, "labels": labels}
+    if face_labels is not None:
+        arrays["face_labels"] = _bool_vector(face_labels, None, "face_labels")
+    try:
+        arrays["metadata"] = np.array(json.dumps(dict(metadata or {}), sort_keys=True))
+    except TypeError as error:
+        raise ObjectLoadError(f"label metadata is not JSON-serialisable ({error})") from None
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    return atomic_write_bytes(Path(path), buffer.getvalue())
+
+
+def load_labels(path: str | Path) -> LabelFile:
+    """Read a label file written by :func:`save_labels`.
+
+    Raises:
+        ObjectLoadError: missing, not a label file, or inconsistent arrays.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ObjectLoadError(f"{path}: no such label file")
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            contents = {key: archive[key] for key in archive.files}
+    except Exception as error:  # zipfile / numpy raise several types for a damaged file
+        raise ObjectLoadError(
+            f"{path}: not a label file ({type(error).__name__}: {error})"
+        ) from None
+    missing = {"points", "labels", "metadata"} - set(contents)
+    if missing:
+        raise ObjectLoadError(f"{path}: not a label file (missing {', '.join(sorted(missing))})")
+    try:
+        points = check_points(contents["points"], name=f"{path}: points")
+        metadata = json.loads(str(contents["metadata"]))
+    except (ValueError, TypeError) as error:
+        raise ObjectLoadError(f"{path}: {error}") from None
+    if not isinstance(metadata, dict):
+        raise ObjectLoadError(f"{path}: metadata must be a JSON object")
+    labels = _bool_vector(contents["labels"], len(points), f"{path}: labels")
+    face_labels = contents.get("face_labels")
+    if face_labels is not None:
+        face_labels = _bool_vector(face_labels, None, f"{path}: face_labels")
+    return LabelFile(points=points, labels=labels, face_labels=face_labels, metadata=metadata)
+
+
+def object_grids(
+    obj: GraspObject | tuple[np.ndarray, np.ndarray], *, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Occupancy and graspable 32³ grids of a labelled object, by the paper's shift-and-resize.
+
+    Args:
+        obj: A labelled :class:`GraspObject`, or a ``(points, labels)`` pair.
+        seed: Surface sampling seed for meshes.
+
+    Raises:
+        ObjectLoadError: if the object carries no labels.
+    """
+    if isinstance(obj, GraspObject):
+        points, labels = obj.sample_points(seed=seed)
+        name = obj.name
+    else:
+        points, labels = obj
+        name = "points"
+    if labels is None:
+        raise ObjectLoadError(f"{name}: no graspable labels to export")
+    labels = _bool_vector(labels, len(points), f"{name}: labels")
+    grid = voxelize_points(points, resolution=GRID_RESOLUTION)
+    graspable = np.zeros(GRID_RESOLUTION**3, dtype=bool)
+    graspable[grid.point_index[labels]] = True
+    return grid.occupancy, graspable.reshape(grid.occupancy.shape)
+
+
+def export_dataset_layout(
+    objects_with_labels: Iterable[GraspObject | tuple[np.ndarray, np.ndarray]],
+    out_dir: str | Path,
+    *,
+    category: str,
+    seed: int = 0,
+) -> tuple[Path, Path]:
+    """Write labelled objects as the dataset's ``{category}_point_cloud_*.npy`` pair.
+
+    Each object is sampled and voxelized with the paper's shift-and-resize (longest side spans
+    the 32 voxels); a voxel is graspable if any graspable point falls in it. The files hold
+    float64 0/1 arrays (N, 32, 32, 32), like the published dataset, and are what
+    :func:`grasp_studio.dataset.load_dataset` reads. Both are written atomically.
+
+    Returns:
+        ``(models_path, labels_path)``.
+
+    Raises:
+        ObjectLoadError: no objects, an unlabelled object, or an unsafe category name.
+    """
+    check_name(category, what="category")
+    grids = [object_grids(obj, seed=seed) for obj in objects_with_labels]
+    if not grids:
+        raise ObjectLoadError("nothing to export: no labelled objects given")
+    occupancy = np.stack([g[0] for g in grids]).astype(np.float64)
+    graspable = np.stack([g[1] for g in grids]).astype(np.float64)
+    out_dir = Path(out_dir)
+    paths = []
+    for suffix, array in ((MODELS_SUFFIX, occupancy), (LABELS_SUFFIX, graspable)):
+        buffer = io.BytesIO()
+        np.save(buffer, array, allow_pickle=False)
+        paths.append(atomic_write_bytes(out_dir / f"{category}{suffix}", buffer.getvalue()))
+    return paths[0], paths[1]
+
+
+def save_object(
+    obj: GraspObject,
+    folder: str | Path,
+    *,
+    file_type: str = "obj",
+    label_points: int = DATASET_POINTS,
+) -> tuple[Path, Path | None]:
+    """Write a mesh object as ``<name>.<file_type>`` plus ``<name>.labels.npz``, atomically.
+
+    The label file holds the face labels and ``label_points`` labelled surface samples (for
+    viewers that work on points), with metadata (category, size, source, graspable parts).
+    :func:`~grasp_studio.objects.load_object` of the mesh file picks the labels up again.
+
+    Returns:
+        ``(mesh_path, label_path)``; ``label_path`` is None for an unlabelled object.
+
+    Raises:
+        ObjectLoadError: no mesh, or an unsafe object name or file type.
+    """
+    check_name(obj.name, what="object name")
+    check_name(file_type, what="file type")
+    if obj.mesh is None:
+        raise ObjectLoadError(f"{obj.name}: only mesh objects can be saved as mesh files")
+    folder = Path(folder)
+    data = obj.mesh.export(file_type=file_type)
+    mesh_path = atomic_write_bytes(
+        folder / f"{obj.name}.{file_type}", data if isinstance(data, bytes) else data.encode()
+    )
+    if obj.face_labels is None:
+        return mesh_path, None
+    points, labels = obj.sample_points(label_points, seed=0)
+    metadata = {
+        "name": obj.name,
+        "category": obj.category,
+        "size": obj.size,
+        "source": obj.source,
+        "graspable_parts": obj.graspable_parts,
+    }
+    label_path = save_labels(
+        folder / f"{obj.name}.labels.npz",
+        points,
+        labels,
+        face_labels=obj.face_labels,
+        metadata=metadata,
+    )
+    return mesh_path, label_path

@@ -1,0 +1,165 @@
+"""The chain from points to a grasp: voxelize → predict → plan, each stage timed.
+
+Used by the ``plan`` and ``bench`` commands, the simulator and the studio. Pure: arrays and a
+loaded :class:`~grasp_studio.predict.Predictor` in, a :class:`PipelineResult` out.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from grasp_studio.errors import GraspStudioError
+from grasp_studio.grasp import FRANKA_LIKE, Grasp, GripperSpec
+from grasp_studio.planner import GraspPlan, PlannerConfig, PlanningError, plan_grasp
+from grasp_studio.predict import DEFAULT_THRESHOLD, Predictor
+from grasp_studio.voxelize import VoxelGrid, voxelize_points
+
+
+@dataclass
+class PipelineResult:
+    """Everything one pass of the chain produced.
+
+    Attributes:
+        points: (n, 3) object points, world metres.
+        grid: The occupancy grid and its transform (voxel ↔ world).
+        probabilities: (32, 32, 32) predicted graspable probability per voxel.
+        graspable_voxels: (32, 32, 32) bool: probability ≥ threshold and occupied.
+        graspable_point_mask: (n,) bool: points lying in a graspable voxel.
+        threshold: Probability threshold used.
+        table_z: Table height given to the planner.
+        architecture: Network that predicted.
+        plan: The grasp plan, or None when planning failed.
+        error: The :class:`PlanningError` when planning failed (``error.reason`` says why).
+        timings: Wall-clock milliseconds: ``voxelize_ms``, ``predict_ms``, ``plan_ms``,
+            ``total_ms``.
+        cpu_timings: The same stages in CPU time of this process (all its threads): on a
+            shared, busy machine the wall clock also counts time spent waiting for a core.
+    """
+
+    points: np.ndarray
+    grid: VoxelGrid
+    probabilities: np.ndarray
+    graspable_voxels: np.ndarray
+    graspable_point_mask: np.ndarray
+    threshold: float
+    table_z: float
+    architecture: str
+    plan: GraspPlan | None
+    error: PlanningError | None
+    timings: dict[str, float] = field(default_factory=dict)
+    cpu_timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def grasp(self) -> Grasp | None:
+        """The chosen grasp, or None when planning failed."""
+        return None if self.plan is None else self.plan.grasp
+
+    @property
+    def graspable_points(self) -> np.ndarray:
+        """(g, 3) object points in graspable voxels."""
+        return self.points[self.graspable_point_mask]
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-friendly digest: the grasp (or the error), counts and timings."""
+        data: dict[str, Any] = {
+            "architecture": self.architecture,
+            "threshold": self.threshold,
+            "table_z": self.table_z,
+            "n_points": len(self.points),
+            "n_occupied_voxels": int(self.grid.occupancy.sum()),
+            "n_graspable_voxels": int(self.graspable_voxels.sum()),
+            "n_graspable_points": int(self.graspable_point_mask.sum()),
+            "grid": self.grid.transform.to_dict(),
+            "timings": dict(self.timings),
+            "cpu_timings": dict(self.cpu_timings),
+        }
+        if self.plan is not None:
+            data["plan"] = self.plan.summary()
+        if self.error is not None:
+            data["error"] = {"reason": self.error.reason, "message": str(self.error)}
+        return data
+
+
+def run_pipeline(
+    points: np.ndarray,
+    predictor: Predictor,
+    *,
+    table_z: float,
+    threshold: float = DEFAULT_THRESHOLD,
+    planner: PlannerConfig = PlannerConfig(),
+    gripper: GripperSpec = FRANKA_LIKE,
+    seed: int = 0,
+) -> PipelineResult:
+    """Points → occupancy grid → graspable voxels → grasp plan.
+
+    The graspable part handed to the planner is the object points lying in voxels that are
+    occupied and predicted graspable (finer than the voxel centres).
+
+    Args:
+        points: (n, 3) object points in world metres.
+        predictor: A loaded network.
+        table_z: Height of the table the object stands on.
+        threshold: Probability at or above which a voxel counts as graspable.
+        planner: Planner settings.
+        gripper: Gripper geometry.
+        seed: Planner (K-means) seed.
+
+    Returns:
+        The result; a failed plan is reported in ``result.error``, not raised.
+
+    Raises:
+        GraspStudioError: malformed points, or a threshold outside [0, 1].
+    """
+    if not 0.0 <= threshold <= 1.0:
+        raise GraspStudioError(f"threshold must lie in [0, 1], got {threshold}")
+    clocks = [(time.perf_counter(), time.process_time())]
+    grid = voxelize_points(points)
+    clocks.append((time.perf_counter(), time.process_time()))
+    probabilities = predictor.predict(grid.occupancy)
+    clocks.append((time.perf_counter(), time.process_time()))
+    graspable_voxels = (probabilities >= threshold) & grid.occupancy
+    point_mask = graspable_voxels.reshape(-1)[grid.point_index]
+    object_points = np.asarray(points, dtype=np.float64)
+    plan: GraspPlan | None = None
+    error: PlanningError | None = None
+    try:
+        plan = plan_grasp(
+            object_points,
+            object_points[point_mask],
+            table_z=table_z,
+            gripper=gripper,
+            config=planner,
+            seed=seed,
+        )
+    except PlanningError as failure:
+        error = failure
+    clocks.append((time.perf_counter(), time.process_time()))
+    wall, cpu = zip(*clocks, strict=True)
+    return PipelineResult(
+        points=object_points,
+        grid=grid,
+        probabilities=probabilities,
+        graspable_voxels=graspable_voxels,
+        graspable_point_mask=point_mask,
+        threshold=threshold,
+        table_z=float(table_z),
+        architecture=predictor.architecture,
+        plan=plan,
+        error=error,
+        timings=_stage_ms(wall),
+        cpu_timings=_stage_ms(cpu),
+    )
+
+
+def _stage_ms(ticks: tuple[float, ...]) -> dict[str, float]:
+    """Stage durations in ms from the clock read before voxelize, predict, plan and after."""
+    return {
+        "voxelize_ms": (ticks[1] - ticks[0]) * 1e3,
+        "predict_ms": (ticks[2] - ticks[1]) * 1e3,
+        "plan_ms": (ticks[3] - ticks[2]) * 1e3,
+        "total_ms": (ticks[3] - ticks[0]) * 1e3,
+    }

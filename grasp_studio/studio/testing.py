@@ -1,0 +1,47 @@
+"""A browser-less viser client for tests and benchmarks.
+
+This is the one place that touches viser's private classes (as viser's own tests do): a
+:class:`viser.ClientHandle` on a real server, with the camera state a browser reports in its
+first message, so that every studio code path except the websocket runs unchanged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+import viser
+from viser._viser import ClientHandle
+from viser.infra._async_message_buffer import AsyncMessageBuffer
+from viser.infra._infra import WebsockClientConnection, _ClientHandleState
+
+from grasp_studio.studio.selection import CameraView
+
+
+def front_camera() -> CameraView:
+    """A camera 35 cm in front of (−y) an object standing at the origin."""
+    return CameraView.looking_at(np.array([0.0, -0.35, 0.06]), np.array([0.0, 0.0, 0.05]))
+
+
+def offline_client(
+    server: viser.ViserServer, client_id: int, camera: CameraView | None = None
+) -> ClientHandle:
+    """Register a client without a browser on ``server`` (its messages go nowhere)."""
+    loop = server._event_loop
+    state = _ClientHandleState(AsyncMessageBuffer(loop, persistent_messages=False), loop)
+    client = ClientHandle(WebsockClientConnection(client_id, state), server)
+    camera = camera or front_camera()
+    client.camera._state = dataclasses.replace(
+        client.camera._state,
+        wxyz=camera.wxyz,
+        position=camera.position,
+        fov=camera.fov,
+        image_width=camera.width,
+        image_height=camera.height,
+        look_at=np.array([0.0, 0.0, 0.05]),
+        up_direction=np.array([0.0, 0.0, 1.0]),
+        update_timestamp=time.time(),
+    )
+    server._connected_clients[client_id] = client
+    return client

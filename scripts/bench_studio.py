@@ -1,0 +1,238 @@
+"""Speed targets of the browser studio (issue 6), as medians over repeated measurements.
+
+1. **Paint**: one brush drag event → labels changed and the point colours sent, server side,
+   for a 30 000-point object (target ≤ 100 ms). The stroke's ``start`` event also projects the
+   points and runs the occlusion test once; ``update`` events reuse that.
+2. **Refresh**: a label or knob change → new prediction / plan drawn (fan, clusters, overlay,
+   gripper) (target ≤ 250 ms): threshold and cluster count (same grid: cached prediction),
+   a stroke with "plan on painted labels", density and network (the network runs).
+3. **Page load**: headless Chromium ``goto`` → the first object's points exist in the page's
+   scene (target ≤ 3 s), plus the server's share of it (building the tab's view).
+
+Run from the repository root, niced (the machine is shared)::
+
+    nice -n 10 python scripts/bench_studio.py [--repeats 15] [--only paint,refresh] [--json J]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import statistics
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from grasp_studio.studio.app import ClientView, Studio, StudioConfig
+from grasp_studio.studio.selection import CameraView, StrokeSelector
+from grasp_studio.studio.testing import offline_client
+
+REPO = Path(__file__).resolve().parents[1]
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+def summary(samples_ms: list[float]) -> dict[str, float]:
+    """Median, 90th percentile and count of a list of milliseconds."""
+    return {
+        "median_ms": round(statistics.median(samples_ms), 2),
+        "p90_ms": round(float(np.percentile(samples_ms, 90)), 2),
+        "n": len(samples_ms),
+    }
+
+
+def new_view(studio: Studio, client_id: int) -> tuple[ClientView, float]:
+    """A tab on an offline client, and the server time to build and show its first object."""
+    tick = time.perf_counter()
+    view = ClientView(studio, offline_client(studio.server, client_id))
+    studio.views[client_id] = view
+    view.start()
+    return view, (time.perf_counter() - tick) * 1e3
+
+
+def bench_paint(studio: Studio, repeats: int) -> dict[str, object]:
+    """Strokes across the visible body of each sample category's first object."""
+    view, _ = new_view(studio, 1)
+    starts, updates, points = [], [], []
+    for entry in studio.catalogue[:: max(1, len(studio.catalogue) // 5)][:5]:
+        view.select_entry(entry)
+        session = view.session
+        points.append(len(session.input_points))
+        camera = CameraView.from_viser(view.client.camera)
+        selector = StrokeSelector.from_view(session.input_points, camera)
+        centre = np.median(selector.pixels[selector.selectable], axis=0) / (
+            camera.width,
+            camera.height,
+        )
+        for stroke in range(repeats):
+            value = stroke % 2 == 0  # alternate so every stroke changes labels
+            begin = (float(centre[0]) - 0.05, float(centre[1]))
+            tick = time.perf_counter()
+            view.brush_event("start", begin, begin, view=camera, value=value)
+            starts.append((time.perf_counter() - tick) * 1e3)
+            for step in range(1, 11):
+                end = (begin[0] + 0.01 * step, begin[1])
+                tick = time.perf_counter()
+                view.brush_event("update", begin, end)
+                updates.append((time.perf_counter() - tick) * 1e3)
+            view.brush_event("end", begin, end)
+    view.close()
+    return {"points": points, "stroke_start": summary(starts), "stroke_update": summary(updates)}
+
+
+def timed_refresh(view: ClientView, change: Callable[[], None]) -> float:
+    """Milliseconds from a change to its result being drawn."""
+    generation = view.session.generation
+    tick = time.perf_counter()
+    change()
+    if view.session.generation == generation:
+        raise RuntimeError("the change did not request a refresh")
+    if not view.wait_applied(view.session.generation, 120):
+        raise RuntimeError("no result within 120 s")
+    return (time.perf_counter() - tick) * 1e3
+
+
+def bench_refresh(studio: Studio, repeats: int) -> dict[str, object]:
+    """Each knob, alternated so every change is a real change."""
+    view, _ = new_view(studio, 2)
+    view.wait_applied(view.session.generation, 120)
+    gui = view.gui
+    predictor = studio.registry.get(view.session.network)
+    results: dict[str, object] = {}
+    samples: dict[str, list[float]] = {
+        k: [] for k in ("threshold", "clusters", "label_stroke", "density", "network")
+    }
+    networks = studio.registry.available()
+    for k in range(repeats):
+        samples["threshold"].append(
+            timed_refresh(view, lambda k=k: setattr(gui.threshold, "value", (0.45, 0.5)[k % 2]))
+        )
+        samples["clusters"].append(
+            timed_refresh(view, lambda k=k: setattr(gui.clusters, "value", (2, 0)[k % 2]))
+        )
+    gui.plan_from.value = "Painted labels"
+    view.wait_applied(view.session.generation, 120)
+    camera = CameraView.from_viser(view.client.camera)
+    for k in range(repeats):
+        view.brush_event("start", (0.45, 0.5), (0.45, 0.5), view=camera, value=k % 2 == 0)
+        view.brush_event("update", (0.45, 0.5), (0.5, 0.5))
+        samples["label_stroke"].append(
+            timed_refresh(view, lambda: view.brush_event("end", (0.45, 0.5), (0.5, 0.5)))
+        )
+    gui.plan_from.value = "Predicted voxels"
+    view.wait_applied(view.session.generation, 120)
+    for k in range(repeats):
+        predictor.clear()  # a new density is a new grid: the network runs
+        samples["density"].append(
+            timed_refresh(view, lambda k=k: setattr(gui.density, "value", (0.9, 1.0)[k % 2]))
+        )
+    if len(networks) > 1:
+        for k in range(repeats):
+            for name in networks:
+                studio.registry.get(name).clear()
+            target = networks[(k + 1) % len(networks)]
+            samples["network"].append(timed_refresh(view, lambda t=target: view.set_network(t)))
+    for name, values in samples.items():
+        if values:
+            results[name] = summary(values)
+    stages = view.session.result.timings
+    results["last_pipeline_timings_ms"] = {k: round(v, 1) for k, v in stages.items()}
+    view.close()
+    return results
+
+
+def bench_page_load(studio: Studio, repeats: int) -> dict[str, object]:
+    """Fresh pages in one headless Chromium: goto → first object's points in the scene."""
+    from playwright.sync_api import sync_playwright
+
+    server_ms = [new_view(studio, 100 + k)[1] for k in range(repeats)]
+    for k in range(repeats):
+        studio.views.pop(100 + k).close()
+    loads, connected = [], []
+    with sync_playwright() as playwright:
+        context = playwright.chromium.launch_persistent_context(
+            tempfile.mkdtemp(prefix="chromium-profile-"),
+            executable_path=shutil.which("chromium"),
+            headless=True,
+            args=CHROMIUM_ARGS,
+            viewport={"width": 1280, "height": 800},
+        )
+        for _ in range(repeats):
+            page = context.new_page()
+            tick = time.perf_counter()
+            page.goto(studio.url, timeout=180_000)
+            page.wait_for_function(
+                "() => !document.body.innerText.includes('Connecting')", timeout=180_000
+            )
+            connected.append((time.perf_counter() - tick) * 1e3)
+            page.wait_for_function(
+                "(n) => !!window.__viserMutable?.nodeRefFromName?.[n]",
+                arg="/object/points",
+                timeout=180_000,
+            )
+            loads.append((time.perf_counter() - tick) * 1e3)
+            page.close()
+        context.close()
+    return {
+        "goto_to_connected": summary(connected),
+        "goto_to_object_points": summary(loads),
+        "server_view_build": summary(server_ms),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument("--page-loads", type=int, default=5)
+    parser.add_argument(
+        "--only", default="paint,refresh,page_load", help="comma-separated sections to run"
+    )
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args()
+    labels = Path(tempfile.mkdtemp(prefix="bench-studio-"))
+    studio = Studio(
+        StudioConfig(
+            objects_dir=REPO / "sample_objects",
+            checkpoint_dir=REPO / "checkpoints",
+            labels_dir=labels / "labels",
+            port=0,
+            point_count=30_000,
+        )
+    )
+    report: dict[str, object] = {"networks": studio.registry.available()}
+    available = {
+        "paint": (bench_paint, args.repeats),
+        "refresh": (bench_refresh, args.repeats),
+        "page_load": (bench_page_load, args.page_loads),
+    }
+    sections = [(name, *available[name]) for name in args.only.split(",")]
+    try:
+        time.sleep(3.0)  # let the warm-up finish (network load, first K-means)
+        for name, bench, repeats in sections:
+            report[name] = bench(studio, repeats)
+            print(f"{name}: {json.dumps(report[name])}", flush=True)
+        with open("/proc/loadavg") as handle:
+            report["load_average_1_5_15_min"] = [float(v) for v in handle.read().split()[:3]]
+    finally:
+        studio.stop()
+        shutil.rmtree(labels, ignore_errors=True)
+    text = json.dumps(report, indent=2)
+    print(text)
+    if args.json is not None:
+        args.json.write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()

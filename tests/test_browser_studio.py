@@ -1,0 +1,246 @@
+"""The studio in a real browser: Playwright driving Debian's headless Chromium (SwiftShader).
+
+One studio and one page for the whole module (starting Chromium and loading the page is the
+slow part); the tests run in order: connect and render, paint, switch network, run a grasp,
+then the README screenshot ``docs/studio.png``.
+"""
+
+from __future__ import annotations
+
+import io
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from grasp_studio.checkpoints import CheckpointInfo, save_checkpoint
+from grasp_studio.networks import build_network
+from grasp_studio.studio.app import ClientView, Studio, StudioConfig
+from grasp_studio.studio.scene import NOT_GRASPABLE_COLOR
+from grasp_studio.studio.selection import CameraView, StrokeSelector
+from grasp_studio.studio.state import NetworkRegistry
+
+pytestmark = pytest.mark.browser
+
+REPO = Path(__file__).resolve().parents[1]
+CHECKPOINTS = REPO / "checkpoints"
+SCREENSHOT = REPO / "docs" / "studio.png"
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+VIEWPORT = {"width": 1100, "height": 700}
+
+
+def wait_until(condition: Callable[[], bool], timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.05)
+
+
+@pytest.fixture(scope="module")
+def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Studio]:
+    if not (CHECKPOINTS / "resunet.safetensors").is_file():
+        pytest.skip("no trained checkpoint at checkpoints/resunet.safetensors")
+    if shutil.which("chromium") is None:
+        pytest.skip("Debian chromium is not installed")
+    folder = tmp_path_factory.mktemp("browser")
+    unet = CHECKPOINTS / "unet.safetensors"
+    if not unet.is_file():  # not trained yet: an untrained U-Net still predicts differently
+        torch.manual_seed(1)
+        model = build_network("unet", base_width=4, levels=2)
+        unet = save_checkpoint(
+            folder / "unet.safetensors", model, CheckpointInfo("unet", base_width=4, levels=2)
+        )
+    registry = NetworkRegistry({"Res-U-Net": CHECKPOINTS / "resunet.safetensors", "U-Net": unet})
+    config = StudioConfig(
+        objects_dir=REPO / "sample_objects",
+        checkpoint_dir=CHECKPOINTS,
+        labels_dir=folder / "labels",
+        port=0,
+        point_count=8_000,
+    )
+    studio = Studio(config, registry=registry)
+    yield studio
+    studio.stop()
+
+
+@pytest.fixture(scope="module")
+def browser(studio: Studio) -> Iterator[tuple[object, ClientView]]:
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        context = playwright.chromium.launch_persistent_context(
+            tempfile.mkdtemp(prefix="chromium-profile-"),
+            executable_path=shutil.which("chromium"),
+            headless=True,
+            args=CHROMIUM_ARGS,
+            viewport=VIEWPORT,
+        )
+        page = context.new_page()
+        # Generous: on a shared 2-core machine SwiftShader can draw below one frame a second.
+        page.set_default_timeout(90_000)
+        page.goto(studio.url, timeout=120_000)
+        page.wait_for_function(
+            "() => !document.body.innerText.includes('Connecting')", timeout=90_000
+        )
+        wait_until(lambda: len(studio.views) == 1, 90, "the tab's view")
+        view = next(iter(studio.views.values()))
+        try:
+            yield page, view
+        finally:
+            context.close()
+
+
+def node_exists(page: object, name: str) -> bool:
+    return page.evaluate("(n) => !!window.__viserMutable?.nodeRefFromName?.[n]", name)
+
+
+def canvas_pixels(page: object) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(page.locator("canvas").first.screenshot())))[..., :3]
+
+
+def close_toasts(page: object) -> None:
+    for button in page.locator(".mantine-Notification-root button").all():
+        button.click()
+
+
+def to_page(view: ClientView, page: object, pixel: np.ndarray) -> tuple[float, float]:
+    """Camera pixel → page coordinates (the canvas may not start at the page origin)."""
+    box = page.locator("canvas").first.bounding_box()
+    camera = view.client.camera
+    return (
+        box["x"] + pixel[0] * box["width"] / camera.image_width,
+        box["y"] + pixel[1] * box["height"] / camera.image_height,
+    )
+
+
+def test_page_connects_and_the_object_renders(browser: tuple[object, ClientView]) -> None:
+    page, view = browser
+    page.wait_for_function(
+        "(n) => !!window.__viserMutable?.nodeRefFromName?.[n]", arg="/object/points", timeout=90_000
+    )
+    assert view.session.object is not None and view.session.object.category == "mug"
+    assert view.wait_applied(view.session.generation, 60)
+    close_toasts(page)
+    shown = canvas_pixels(page).astype(np.int32)
+    body = np.abs(shown - NOT_GRASPABLE_COLOR.astype(np.int32)).sum(axis=-1) < 70
+    assert body.sum() > 300, "too few pixels of the object's (not graspable) points"
+    # Hiding the object's mesh and points changes what the page draws.
+    view.gui.show_points.value = view.gui.show_mesh.value = False
+    changed = np.zeros(0)
+    deadline = time.monotonic() + 20
+    while changed.sum() < 1000 and time.monotonic() < deadline:
+        changed = np.abs(canvas_pixels(page).astype(np.int32) - shown).sum(axis=-1) > 60
+    view.gui.show_points.value = view.gui.show_mesh.value = True
+    assert changed.sum() >= 1000, f"only {changed.sum()} pixels changed"
+
+
+def test_brush_stroke_changes_labels_on_the_server(browser: tuple[object, ClientView]) -> None:
+    page, view = browser
+    session = view.session
+    camera = CameraView.from_viser(view.client.camera)
+    selector = StrokeSelector.from_view(session.input_points, camera)
+    body = np.flatnonzero(selector.selectable & ~session.input_labels)
+    x, y = to_page(view, page, np.median(selector.pixels[body], axis=0))
+    before, revision = session.labels.labels.copy(), session.labels.revision
+    page.keyboard.down("Shift")
+    page.mouse.move(x, y)
+    page.mouse.down()
+    page.mouse.move(x + 30, y, steps=2)
+    page.mouse.up()
+    page.keyboard.up("Shift")
+    wait_until(lambda: session.labels.revision > revision, 30, "the stroke to reach the server")
+    painted = session.labels.labels & ~before
+    assert painted.sum() > 10
+    assert not (before & ~session.labels.labels).any()  # the graspable brush only adds
+    # Ctrl+Z in the page undoes the stroke.
+    page.keyboard.press("Control+z")
+    wait_until(lambda: np.array_equal(session.labels.labels, before), 30, "undo")
+
+
+def test_network_switch_updates_the_overlay(browser: tuple[object, ClientView]) -> None:
+    page, view = browser
+    first = view.session.result
+    page.get_by_role("tab", name="Predict").click()
+    page.get_by_label("Network").click()
+    page.get_by_role("option", name="U-Net", exact=True).click()
+    wait_until(lambda: view.session.network == "U-Net", 30, "the network switch")
+    assert view.wait_applied(view.session.generation, 60)
+    second = view.session.result
+    assert first.architecture != second.architecture
+    assert not np.array_equal(first.graspable_voxels, second.graspable_voxels)
+    if second.graspable_voxels.any():
+        page.wait_for_function(
+            "(n) => !!window.__viserMutable?.nodeRefFromName?.[n]",
+            arg="/pred/voxels",
+            timeout=90_000,
+        )
+    page.get_by_label("Network").click()
+    page.get_by_role("option", name="Res-U-Net", exact=True).click()
+    wait_until(lambda: view.session.network == "Res-U-Net", 30, "switching back")
+    assert view.wait_applied(view.session.generation, 60)
+
+
+GRIPPER_POSITION = """() => {
+    const node = window.__viserMutable.nodeRefFromName['/replay/gripper'];
+    return node ? [node.position.x, node.position.y, node.position.z] : null;
+}"""
+
+
+def test_run_grasp_ends_with_a_moving_replay(browser: tuple[object, ClientView]) -> None:
+    page, view = browser
+    if view.session.result.plan is None:  # the network found nothing: plan on the labels
+        view.gui.plan_from.value = "Painted labels"
+        assert view.wait_applied(view.session.generation, 60)
+    assert view.session.result.plan is not None
+    view.gui.speed.value = "0.5×"  # more rendered frames per replay second
+    page.get_by_role("tab", name="Replay").click()
+    page.get_by_role("button", name="Run grasp").click()
+    wait_until(lambda: view.session.replay is not None, 120, "the trial")
+    positions = []
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and view.session.replay.playing:
+        position = page.evaluate(GRIPPER_POSITION)
+        if position is not None:
+            positions.append(position)
+        time.sleep(0.2)
+    moved = np.ptp(np.array(positions), axis=0).max() if len(positions) > 1 else 0.0
+    assert moved > 0.02, f"gripper moved {moved:.3f} m in the page"
+    assert "Success" in view.gui.outcome.content or "Failure" in view.gui.outcome.content
+
+
+def test_readme_screenshot(browser: tuple[object, ClientView]) -> None:
+    page, view = browser
+    view.gui.show_replay.value = False  # back to the plan: overlay, clusters, fans, gripper
+    view.gui.speed.value = "1×"
+    plan = view.session.result.plan
+    # Frame the chosen grasp and its fan, the object left of the panel.
+    target = plan.centroids[plan.chosen_candidate] + np.array([0.05, 0.0, 0.0])
+    view.client.camera.position = tuple(target + np.array([0.22, -0.30, 0.20]))
+    view.client.camera.look_at = tuple(target)
+    page.get_by_role("tab", name="Predict").click()
+    close_toasts(page)
+    time.sleep(1.5)  # let SwiftShader draw a few frames of the restored scene
+    SCREENSHOT.parent.mkdir(exist_ok=True)
+    temporary = SCREENSHOT.with_suffix(".tmp.png")
+    page.screenshot(path=str(temporary))
+    temporary.replace(SCREENSHOT)
+    pixels = canvas_pixels(page)
+    assert SCREENSHOT.stat().st_size > 50_000
+    assert len(np.unique(pixels.reshape(-1, 3), axis=0)) > 1000  # not a blank page

@@ -1,0 +1,296 @@
+"""The studio's viser wiring in-process: a real ViserServer on a free port, synthetic clients.
+
+Client-originated events are replaced by direct calls of the thin view methods the callbacks
+forward to (the real browser path is covered by tests/test_browser_studio.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+import viser
+from viser import ClientHandle
+from viser._gui_handles import UploadedFile
+
+from grasp_studio.checkpoints import CheckpointInfo, save_checkpoint
+from grasp_studio.networks import build_network
+from grasp_studio.objects import generate_object
+from grasp_studio.planner import GRIPPER_HITS_TABLE, START_BELOW_TABLE
+from grasp_studio.studio.app import ClientView, Studio, StudioConfig
+from grasp_studio.studio.selection import project_points
+from grasp_studio.studio.state import NetworkRegistry
+from grasp_studio.studio.testing import front_camera, offline_client
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def make_checkpoint(path: Path, architecture: str, seed: int) -> Path:
+    """A small untrained network: enough to exercise the wiring, fast on a CPU."""
+    torch.manual_seed(seed)
+    model = build_network(architecture, base_width=4, levels=2)
+    return save_checkpoint(path, model, CheckpointInfo(architecture, base_width=4, levels=2))
+
+
+def synthetic_client(server: viser.ViserServer, client_id: int) -> ClientHandle:
+    return offline_client(server, client_id)
+
+
+@pytest.fixture(scope="module")
+def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Studio]:
+    folder = tmp_path_factory.mktemp("studio")
+    registry = NetworkRegistry(
+        {
+            "Res-U-Net": make_checkpoint(folder / "resunet.safetensors", "resunet", 0),
+            "U-Net": make_checkpoint(folder / "unet.safetensors", "unet", 1),
+            "Encoder-decoder": folder / "missing.safetensors",
+        }
+    )
+    config = StudioConfig(
+        objects_dir=folder / "objects",
+        checkpoint_dir=folder,
+        labels_dir=folder / "labels",
+        port=0,
+        point_count=6000,
+    )
+    studio = Studio(config, registry=registry)
+    yield studio
+    studio.stop()
+
+
+@pytest.fixture
+def view(studio: Studio) -> Iterator[ClientView]:
+    client_id = max(studio.views, default=100) + 1
+    view = ClientView(studio, synthetic_client(studio.server, client_id))
+    studio.views[client_id] = view
+    view.start()
+    assert view.wait_applied(view.session.generation)
+    yield view
+    view.close()
+    studio.views.pop(client_id, None)
+
+
+def test_binds_localhost_by_default(studio: Studio) -> None:
+    assert StudioConfig(objects_dir=Path("."), checkpoint_dir=Path(".")).host == "127.0.0.1"
+    assert studio.server.get_host() == "127.0.0.1"
+    assert studio.url.startswith("http://127.0.0.1:") and studio.server.get_port() > 0
+
+
+def test_first_object_is_drawn_with_its_labels(view: ClientView) -> None:
+    session = view.session
+    assert session.object is not None and session.object.category == "mug"
+    points = view.client.scene.get_handle_by_name("/object/points")
+    assert points is not None and len(points.points) == len(session.input_points)
+    graspable = (points.colors == np.array([232, 112, 42])).all(axis=1)
+    assert np.array_equal(graspable, session.input_labels)
+    assert session.result is not None and session.result.probabilities.shape == (32, 32, 32)
+    assert "predict" in view.gui.timings.content
+
+
+def test_tabs_have_their_own_sessions(studio: Studio, view: ClientView) -> None:
+    other = ClientView(studio, synthetic_client(studio.server, 900))
+    other.start()
+    try:
+        other.select_entry(studio.catalogue[2])
+        assert other.session.object is not view.session.object
+        assert view.session.object.category == "mug"
+        assert other.client.scene.get_handle_by_name("/object/points") is not (
+            view.client.scene.get_handle_by_name("/object/points")
+        )
+    finally:
+        other.close()
+
+
+def test_brush_stroke_paints_recolours_and_undoes(view: ClientView) -> None:
+    session = view.session
+    camera = front_camera()
+    before = session.labels.labels.copy()
+    view.gui.brush_class.value = "Graspable"
+    # Aim at the middle of the mug body (not graspable in the generated labels).
+    body = session.input_points[~session.input_labels].mean(axis=0)
+    uv, _ = project_points(body[None], camera)
+    start = tuple(uv[0])
+    view.brush_event("start", start, start, view=camera)
+    view.brush_event("update", start, (start[0] + 0.05, start[1]))
+    view.brush_event("end", start, (start[0] + 0.05, start[1]))
+    painted = session.labels.labels & ~before
+    assert painted.sum() > 20
+    # Only the side facing the camera (y < centre) is painted.
+    assert (session.base_points[painted, 1] < body[1] + 0.01).all()
+    colors = view.client.scene.get_handle_by_name("/object/points").colors
+    assert (colors[np.isin(session.source_index, np.flatnonzero(painted))] == [232, 112, 42]).all()
+    view.undo()
+    assert np.array_equal(session.labels.labels, before)
+    view.redo()
+    assert session.labels.labels.sum() == before.sum() + painted.sum()
+
+
+def test_erase_binding_and_box_select(view: ClientView) -> None:
+    session = view.session
+    camera = front_camera()
+    view.gui.brush_class.value = "Graspable"
+    view.box_select(camera, (0.0, 0.0), (1.0, 1.0))
+    visible = session.labels.labels.copy()
+    assert 0.2 < visible.mean() < 0.8  # everything facing the camera, nothing behind
+    view.brush_event("start", (0.5, 0.5), (0.5, 0.5), view=camera, value=False)
+    view.brush_event("end", (0.5, 0.5), (0.5, 0.5))
+    assert session.labels.labels.sum() < visible.sum()
+    view.clear_labels()
+    assert not session.labels.labels.any()
+    view.gui.invert.value = True  # a GUI button, as the browser would press it
+    assert session.labels.labels.all()
+
+
+def test_threshold_replans_from_the_cache(studio: Studio, view: ClientView) -> None:
+    predictor = studio.registry.get(view.session.network)
+    misses = predictor.misses
+    view.gui.threshold.value = 0.3
+    assert view.wait_applied(view.session.generation)
+    assert view.session.result.threshold == pytest.approx(0.3)
+    assert predictor.misses == misses  # the same grid: the network did not run again
+
+
+def test_network_switch_updates_the_overlay(view: ClientView) -> None:
+    view.gui.threshold.value = 0.5
+    assert view.wait_applied(view.session.generation)
+    first = view.session.result
+    view.gui.network.value = "U-Net"
+    assert view.wait_applied(view.session.generation)
+    second = view.session.result
+    assert first.architecture == "resunet" and second.architecture == "unet"
+    assert not np.allclose(first.probabilities, second.probabilities)
+    view.gui.network.value = "Res-U-Net"
+    assert view.wait_applied(view.session.generation)
+
+
+def test_missing_network_is_reported_not_fatal(view: ClientView) -> None:
+    assert "Encoder-decoder" not in view.gui.network.options
+    view.set_network("Encoder-decoder")
+    assert "No checkpoint" in view.gui.plan_info.content
+    view.set_network("Res-U-Net")
+    assert view.wait_applied(view.session.generation)
+
+
+def test_plan_from_labels_draws_fan_axis_and_gripper(view: ClientView) -> None:
+    view.gui.plan_from.value = "Painted labels"
+    assert view.wait_applied(view.session.generation)
+    plan = view.session.result.plan
+    assert plan is not None and plan.n_candidates >= 1
+    scene = view.client.scene
+    table_ok = ~np.isin(plan.reasons, (START_BELOW_TABLE, GRIPPER_HITS_TABLE))
+    fan = scene.get_handle_by_name("/plan/fan")
+    assert fan is not None and len(fan.points) == int(table_ok.sum())
+    assert scene.get_handle_by_name("/plan/fan_removed") is None  # hidden by default
+    assert scene.get_handle_by_name("/plan/best") is not None
+    assert len(scene.get_handle_by_name("/plan/axis").points) == plan.n_candidates + 1
+    assert scene.get_handle_by_name("/grasp/gripper/palm") is not None
+    view.gui.show_removed.value = True
+    removed = scene.get_handle_by_name("/plan/fan_removed")
+    assert len(removed.points) == int((~table_ok).sum())
+    assert not view.gui.busy.visible
+    view.gui.show_removed.value = False
+    assert f"m = {plan.n_candidates} cluster" in view.gui.plan_info.content
+    # A label change re-plans by itself.
+    generation = view.session.generation
+    view.clear_labels()
+    assert view.session.generation == generation + 1
+    assert view.wait_applied(view.session.generation)
+    assert view.session.result.plan is None and "No grasp" in view.gui.plan_info.content
+    view.gui.plan_from.value = "Predicted voxels"
+    assert view.wait_applied(view.session.generation)
+
+
+def test_density_and_noise_resample(view: ClientView) -> None:
+    view.gui.density.value = 0.5
+    assert view.wait_applied(view.session.generation)
+    assert len(view.session.result.points) == 3000
+    view.gui.noise.value = 0.6
+    assert view.wait_applied(view.session.generation)
+    offset = view.session.input_points - view.session.base_points[view.session.source_index]
+    assert 0.0 < np.abs(offset).mean() < 0.01
+    view.gui.density.value = 1.0
+    view.gui.noise.value = 0.0
+    assert view.wait_applied(view.session.generation)
+
+
+def upload(view: ClientView, name: str, content: bytes) -> None:
+    """What viser's on_upload hands the callback."""
+    event = SimpleNamespace(target=SimpleNamespace(value=UploadedFile(name, content)))
+    view._guard(view.upload_object, event, "Upload refused")
+
+
+def test_bad_uploads_are_refused_with_a_reason(view: ClientView, monkeypatch) -> None:
+    messages: list[str] = []
+    monkeypatch.setattr(view, "notify", lambda title, body, **_: messages.append(body))
+    current = view.session.object
+    upload(view, "broken.obj", b"v 1 2\nf 1 2 3 garbage\n")
+    upload(view, "notes.exe", b"MZ")
+    upload(view, "empty.ply", b"")
+    assert len(messages) == 3 and all(messages)
+    assert "unsupported format" in messages[1]
+    assert view.session.object is current  # still the old object, studio still up
+
+
+def test_upload_a_mesh(view: ClientView, tmp_path: Path) -> None:
+    path = tmp_path / "my knife.obj"
+    generate_object("knife", 3).mesh.export(path)
+    upload(view, path.name, path.read_bytes())
+    assert view.session.object.name == "my_knife"
+    first = view.session.object_path
+    assert first.parent == view.studio.uploads_dir
+    assert view.wait_applied(view.session.generation)
+    upload(view, path.name, path.read_bytes())  # the same file: the same copy
+    assert view.session.object_path == first
+    generate_object("knife", 4).mesh.export(path)
+    upload(view, path.name, path.read_bytes())  # another file, same name: kept apart
+    assert view.session.object_path == first.with_name("my_knife-1.obj")
+    assert view.wait_applied(view.session.generation)
+
+
+def test_save_labels_names_backups_and_refusals(view: ClientView, monkeypatch) -> None:
+    messages: list[tuple[str, str]] = []
+    monkeypatch.setattr(view, "notify", lambda title, body, **_: messages.append((title, body)))
+    view.gui.label_name.value = "../escape"
+    view.gui.save.value = True  # the button: refused with a notification, nothing written
+    assert messages[-1][0] == "Save failed" and "not allowed" in messages[-1][1]
+    view.gui.label_name.value = "alice"
+    view.gui.save.value = True
+    path = view.session.label_path("alice")
+    assert path.is_file() and messages[-1][0] == "Labels saved"
+    view.clear_labels()
+    view.gui.save.value = True
+    assert path.with_name(path.name + ".bak").is_file()
+    view.undo()
+    assert view.session.labels.labels.any()
+    view.session.load_labels(path)  # the cleared version
+    assert not view.session.labels.labels.any()
+
+
+def test_run_grasp_replays_a_moving_gripper(view: ClientView) -> None:
+    view.gui.plan_from.value = "Painted labels"
+    assert view.wait_applied(view.session.generation)
+    assert view.session.result.plan is not None
+    view.gui.run.value = True
+    assert view.trial_runner.wait_idle(120)
+    cursor = view.session.replay
+    assert cursor is not None and cursor.n_frames > 10
+    trial = view.session.trial
+    assert trial.success or trial.failure_mode
+    with view.lock:
+        cursor.playing = False  # hold the playback thread
+    frame = view.replay_nodes["gripper"]["frame"]
+    visible = np.flatnonzero(np.isfinite(cursor.replay.gripper_poses).all(axis=1))
+    view.seek(visible[0])
+    first = np.array(frame.position)
+    view.seek(visible[-1])
+    last = np.array(frame.position)
+    assert np.linalg.norm(last - first) > 0.02
+    assert view.gui.timeline.value == visible[-1]
+    assert view.session.trial_outcomes == [trial.success]
+    assert "Success" in view.gui.outcome.content or "Failure" in view.gui.outcome.content
+    view.gui.plan_from.value = "Predicted voxels"
+    assert view.wait_applied(view.session.generation)
