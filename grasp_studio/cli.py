@@ -30,8 +30,11 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     args = list(sys.argv[1:] if argv is None else argv)
     commands = _commands()
-    if not args and "app" in commands:
-        args = ["app"]
+    # Bare `grasp-studio` (or `grasp-studio --port 0`) starts the studio.
+    if "app" in commands and (
+        not args or (args[0].startswith("-") and args[0] not in ("-h", "--help"))
+    ):
+        args = ["app", *args]
     try:
         tyro.extras.subcommand_cli_from_dict(
             commands, prog="grasp-studio", args=args, config=(tyro.conf.FlagCreatePairsOff,)

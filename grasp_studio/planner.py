@@ -333,9 +333,16 @@ class GraspPlan:
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> GraspPlan:
-        """Inverse of :meth:`to_json`."""
-        arrays = {name: _array_from_json(data[name], name) for name in _ARRAY_DTYPES}
-        return cls._build(data, arrays)
+        """Inverse of :meth:`to_json`.
+
+        Raises:
+            GraspStudioError: ``data`` is not a plan.
+        """
+        try:
+            arrays = {name: _array_from_json(data[name], name) for name in _ARRAY_DTYPES}
+            return cls._build(data, arrays)
+        except (KeyError, TypeError, ValueError) as error:
+            raise GraspStudioError(f"not a grasp plan ({type(error).__name__}: {error})") from None
 
     def to_npz(self, path: str | Path) -> None:
         """Write the plan to ``path`` (.npz), atomically (temporary file, then rename)."""
@@ -362,11 +369,11 @@ class GraspPlan:
             with np.load(path, allow_pickle=False) as archive:
                 meta = json.loads(str(archive["meta_json"]))
                 arrays = {name: archive[name] for name in _ARRAY_DTYPES}
+            return cls._build(meta, arrays)
         except FileNotFoundError:
             raise GraspStudioError(f"{path}: no such file") from None
-        except (OSError, ValueError, KeyError) as error:
+        except (OSError, ValueError, KeyError, TypeError) as error:
             raise GraspStudioError(f"{path}: not a grasp plan file ({error})") from None
-        return cls._build(meta, arrays)
 
     @classmethod
     def _build(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> GraspPlan:

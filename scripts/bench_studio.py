@@ -29,7 +29,7 @@ import numpy as np
 
 from grasp_studio.studio.app import ClientView, Studio, StudioConfig
 from grasp_studio.studio.selection import CameraView, StrokeSelector
-from grasp_studio.studio.testing import offline_client
+from grasp_studio.studio.testing import offline_client, remove_offline_client
 
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM_ARGS = [
@@ -53,13 +53,21 @@ def summary(samples_ms: list[float]) -> dict[str, float]:
     }
 
 
+OFFLINE_IDS = 10_000  # far above the ids viser gives real browser tabs
+
+
 def new_view(studio: Studio, client_id: int) -> tuple[ClientView, float]:
     """A tab on an offline client, and the server time to build and show its first object."""
     tick = time.perf_counter()
-    view = ClientView(studio, offline_client(studio.server, client_id))
-    studio.views[client_id] = view
+    view = ClientView(studio, offline_client(studio.server, OFFLINE_IDS + client_id))
     view.start()
     return view, (time.perf_counter() - tick) * 1e3
+
+
+def drop_view(studio: Studio, view: ClientView) -> None:
+    """Close an offline tab and unregister its client."""
+    view.close()
+    remove_offline_client(studio.server, view.client.client_id)
 
 
 def bench_paint(studio: Studio, repeats: int) -> dict[str, object]:
@@ -88,7 +96,7 @@ def bench_paint(studio: Studio, repeats: int) -> dict[str, object]:
                 view.brush_event("update", begin, end)
                 updates.append((time.perf_counter() - tick) * 1e3)
             view.brush_event("end", begin, end)
-    view.close()
+    drop_view(studio, view)
     return {"points": points, "stroke_start": summary(starts), "stroke_update": summary(updates)}
 
 
@@ -149,7 +157,7 @@ def bench_refresh(studio: Studio, repeats: int) -> dict[str, object]:
             results[name] = summary(values)
     stages = view.session.result.timings
     results["last_pipeline_timings_ms"] = {k: round(v, 1) for k, v in stages.items()}
-    view.close()
+    drop_view(studio, view)
     return results
 
 
@@ -157,9 +165,12 @@ def bench_page_load(studio: Studio, repeats: int) -> dict[str, object]:
     """Fresh pages in one headless Chromium: goto → first object's points in the scene."""
     from playwright.sync_api import sync_playwright
 
-    server_ms = [new_view(studio, 100 + k)[1] for k in range(repeats)]
+    server_ms = []
     for k in range(repeats):
-        studio.views.pop(100 + k).close()
+        view, milliseconds = new_view(studio, 100 + k)
+        server_ms.append(milliseconds)
+        view.wait_applied(view.session.generation, 120)  # not competing with the pages
+        drop_view(studio, view)
     loads, connected = [], []
     with sync_playwright() as playwright:
         context = playwright.chromium.launch_persistent_context(

@@ -92,12 +92,12 @@ def browser(studio: Studio) -> Iterator[tuple[object, ClientView]]:
         )
         page = context.new_page()
         # Generous: on a shared 2-core machine SwiftShader can draw below one frame a second.
-        page.set_default_timeout(90_000)
-        page.goto(studio.url, timeout=120_000)
+        page.set_default_timeout(240_000)
+        page.goto(studio.url, timeout=240_000)
         page.wait_for_function(
-            "() => !document.body.innerText.includes('Connecting')", timeout=90_000
+            "() => !document.body.innerText.includes('Connecting')", timeout=240_000
         )
-        wait_until(lambda: len(studio.views) == 1, 90, "the tab's view")
+        wait_until(lambda: len(studio.views) == 1, 240, "the tab's view")
         view = next(iter(studio.views.values()))
         try:
             yield page, view
@@ -133,7 +133,9 @@ def to_page(view: ClientView, page: object, pixel: np.ndarray) -> tuple[float, f
 def test_page_connects_and_the_object_renders(browser: tuple[object, ClientView]) -> None:
     page, view = browser
     page.wait_for_function(
-        "(n) => !!window.__viserMutable?.nodeRefFromName?.[n]", arg="/object/points", timeout=90_000
+        "(n) => !!window.__viserMutable?.nodeRefFromName?.[n]",
+        arg="/object/points",
+        timeout=240_000,
     )
     assert view.session.object is not None and view.session.object.category == "mug"
     assert view.wait_applied(view.session.generation, 60)
@@ -189,7 +191,7 @@ def test_network_switch_updates_the_overlay(browser: tuple[object, ClientView]) 
         page.wait_for_function(
             "(n) => !!window.__viserMutable?.nodeRefFromName?.[n]",
             arg="/pred/voxels",
-            timeout=90_000,
+            timeout=240_000,
         )
     page.get_by_label("Network").click()
     page.get_by_role("option", name="Res-U-Net", exact=True).click()

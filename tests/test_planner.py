@@ -417,3 +417,5 @@ def test_reading_a_broken_plan_file_is_one_line_error(tmp_path) -> None:
         GraspPlan.from_npz(broken)
     with pytest.raises(GraspStudioError):
         GraspPlan.from_npz(tmp_path / "missing.npz")
+    with pytest.raises(GraspStudioError):
+        GraspPlan.from_json({"method": "paper"})

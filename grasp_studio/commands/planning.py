@@ -130,15 +130,15 @@ def _sample_object_points(objects: Path, n_points: int) -> dict[str, np.ndarray]
     from grasp_studio.objects import KNOWN_CATEGORIES, generate_object, list_object_files
 
     found: dict[str, np.ndarray] = {}
+    seen: set[str] = set()
     if objects.is_dir():
         for path in list_object_files(objects):
-            if path.name.endswith(".labels.npz"):
-                continue
             category = path.stem.split("-")[0]
-            if category in KNOWN_CATEGORIES and category not in found:
+            if path.name.endswith(".labels.npz") or category not in KNOWN_CATEGORIES:
+                continue
+            if category not in seen:
+                seen.add(category)
                 found[path.stem] = _object_points(path, n_points, 0)
-                if len(found) == len(KNOWN_CATEGORIES):
-                    break
     if not found:
         for category in KNOWN_CATEGORIES:
             found[f"{category} (generated)"], _ = generate_object(category, 0).sample_points(

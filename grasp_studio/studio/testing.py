@@ -27,7 +27,10 @@ def front_camera() -> CameraView:
 def offline_client(
     server: viser.ViserServer, client_id: int, camera: CameraView | None = None
 ) -> ClientHandle:
-    """Register a client without a browser on ``server`` (its messages go nowhere)."""
+    """Register a client without a browser on ``server`` (its messages go nowhere).
+
+    Use ids far above the browsers' (viser numbers real connections from 0 upwards).
+    """
     loop = server._event_loop
     state = _ClientHandleState(AsyncMessageBuffer(loop, persistent_messages=False), loop)
     client = ClientHandle(WebsockClientConnection(client_id, state), server)
@@ -45,3 +48,8 @@ def offline_client(
     )
     server._connected_clients[client_id] = client
     return client
+
+
+def remove_offline_client(server: viser.ViserServer, client_id: int) -> None:
+    """Unregister a client made by :func:`offline_client`."""
+    server._connected_clients.pop(client_id, None)
