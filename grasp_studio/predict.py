@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from grasp_studio.checkpoints import CheckpointInfo, load_checkpoint
+from grasp_studio.errors import GraspStudioError
 from grasp_studio.networks import GraspNet
 
 Precision = Literal["auto", "fp32", "bf16"]
@@ -83,7 +84,9 @@ class Predictor:
         """Probabilities (B, R, R, R) float32 for occupancy grids (B, R, R, R)."""
         grids = np.asarray(occupancy)
         if grids.ndim != 4 or len(set(grids.shape[1:])) != 1:
-            raise ValueError(f"occupancy batch must have shape (B, R, R, R), got {grids.shape}")
+            raise GraspStudioError(
+                f"occupancy batch must have shape (B, R, R, R), got {grids.shape}"
+            )
         x = torch.from_numpy(grids.astype(np.float32, copy=False)).to(self.device)[:, None]
         x = x.contiguous(memory_format=torch.channels_last_3d)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
@@ -94,9 +97,9 @@ class Predictor:
         """Probabilities (R, R, R) float32 that each voxel is graspable.
 
         Raises:
-            ValueError: if ``occupancy`` is not a cubic 3D grid.
+            GraspStudioError: if ``occupancy`` is not a cubic 3D grid.
         """
         grid = np.asarray(occupancy)
         if grid.ndim != 3 or len(set(grid.shape)) != 1:
-            raise ValueError(f"occupancy must have shape (R, R, R), got {grid.shape}")
+            raise GraspStudioError(f"occupancy must have shape (R, R, R), got {grid.shape}")
         return self.predict_batch(grid[None])[0]

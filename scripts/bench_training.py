@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 import torch
@@ -21,7 +23,7 @@ from grasp_studio.networks import ARCHITECTURES, build_network, count_parameters
 from grasp_studio.predict import cpu_has_fast_bf16, resolve_device
 
 
-def _median_seconds(step, repeats: int) -> float:  # noqa: ANN001 - a zero-argument callable
+def _median_seconds(step: Callable[[], None], repeats: int) -> float:
     step()  # warm-up: oneDNN picks kernels on the first call
     times = []
     for _ in range(repeats):
@@ -29,6 +31,28 @@ def _median_seconds(step, repeats: int) -> float:  # noqa: ANN001 - a zero-argum
         step()
         times.append(time.perf_counter() - tick)
     return float(np.median(times))
+
+
+def _train_step(
+    model: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    loss_fn: torch.nn.Module,
+    inputs: torch.Tensor,
+    target: torch.Tensor,
+    device_type: str,
+    bf16: bool,
+) -> None:
+    with torch.autocast(device_type, dtype=torch.bfloat16, enabled=bf16):
+        logits = model(inputs)
+    loss = loss_fn(logits.float(), target)
+    optimizer.zero_grad()
+    loss.backward()
+    optimizer.step()
+
+
+def _infer(model: torch.nn.Module, inputs: torch.Tensor, device_type: str, bf16: bool) -> None:
+    with torch.inference_mode(), torch.autocast(device_type, dtype=torch.bfloat16, enabled=bf16):
+        model(inputs)
 
 
 def main() -> None:
@@ -60,23 +84,11 @@ def main() -> None:
             optimizer = torch.optim.RMSprop(model.parameters(), lr=1e-3, alpha=0.9)
             loss_fn = torch.nn.BCEWithLogitsLoss()
 
-            def train_step() -> None:
-                with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
-                    logits = model(inputs)
-                loss = loss_fn(logits.float(), y)
-                optimizer.zero_grad()
-                loss.backward()
-                optimizer.step()
-
-            def infer() -> None:
-                with torch.inference_mode(), torch.autocast(
-                    device.type, dtype=torch.bfloat16, enabled=bf16
-                ):
-                    model(inputs[:1])
-
             model.train()
-            row[f"{name}_train_step_s"] = _median_seconds(train_step, args.repeats)
+            step = partial(_train_step, model, optimizer, loss_fn, inputs, y, device.type, bf16)
+            row[f"{name}_train_step_s"] = _median_seconds(step, args.repeats)
             model.eval()
+            infer = partial(_infer, model, inputs[:1], device.type, bf16)
             row[f"{name}_inference_ms"] = 1000 * _median_seconds(infer, args.repeats * 4)
         results[architecture] = row
     if args.json:

@@ -47,6 +47,8 @@ def test_unknown_architecture_is_refused() -> None:
 @pytest.mark.parametrize("architecture", ["resunet", "unet"])
 def test_overfits_two_samples(architecture: str) -> None:
     torch.manual_seed(0)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # a tiny net: one thread is faster and robust on a busy machine
     rng = np.random.default_rng(0)
     # Two models at 16³ (a quarter of the voxels of 32³, same code path): keeps the test fast.
     pairs = [make_rod_model(rng) for _ in range(2)]
@@ -64,6 +66,7 @@ def test_overfits_two_samples(architecture: str) -> None:
     model.eval()
     with torch.no_grad():
         predicted = model(x) > 0
+    torch.set_num_threads(threads)
     truth = y > 0.5
     iou = float((predicted & truth).sum() / (predicted | truth).sum())
     assert iou > 0.9
