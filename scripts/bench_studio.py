@@ -29,19 +29,9 @@ import numpy as np
 
 from grasp_studio.studio.app import ClientView, Studio, StudioConfig
 from grasp_studio.studio.selection import CameraView, StrokeSelector
-from grasp_studio.studio.testing import offline_client, remove_offline_client
+from grasp_studio.studio.testing import CHROMIUM_ARGS, offline_client, remove_offline_client
 
 REPO = Path(__file__).resolve().parents[1]
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 
 
 def summary(samples_ms: list[float]) -> dict[str, float]:

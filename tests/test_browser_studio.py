@@ -24,22 +24,13 @@ from grasp_studio.studio.app import ClientView, Studio, StudioConfig
 from grasp_studio.studio.scene import NOT_GRASPABLE_COLOR
 from grasp_studio.studio.selection import CameraView, StrokeSelector
 from grasp_studio.studio.state import NetworkRegistry
+from grasp_studio.studio.testing import CHROMIUM_ARGS
 
 pytestmark = pytest.mark.browser
 
 REPO = Path(__file__).resolve().parents[1]
 CHECKPOINTS = REPO / "checkpoints"
 SCREENSHOT = REPO / "docs" / "studio.png"
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 VIEWPORT = {"width": 1100, "height": 700}
 
 

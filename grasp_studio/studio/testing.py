@@ -18,6 +18,19 @@ from viser.infra._infra import WebsockClientConnection, _ClientHandleState
 
 from grasp_studio.studio.selection import CameraView
 
+# Headless Debian chromium flags (the background-networking ones stop connection attempts
+# that this machine's closed network refuses); shared by the browser tests and the benchmark.
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
 
 def front_camera() -> CameraView:
     """A camera 35 cm in front of (−y) an object standing at the origin."""
