@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Annotated, Literal
 import tyro
 
 from grasp_studio.errors import GraspStudioError
+from grasp_studio.files import atomic_write_text
 
 if TYPE_CHECKING:
     from grasp_studio.objects import GraspObject
@@ -109,14 +110,6 @@ def _trial_config(
         planner=PlannerConfig(method=planner),  # type: ignore[arg-type]
         physics=PhysicsConfig(collision=collision),  # type: ignore[arg-type]
     )
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(handle, "w") as stream:
-        stream.write(text)
-    os.replace(temporary, path)
 
 
 def _run_batch(
@@ -233,8 +226,8 @@ def trials(
         on_result=keep,
     )
     if out is not None:
-        _atomic_text(out / "trials.jsonl", "".join(line + "\n" for line in lines))
-        _atomic_text(out / "summary.json", json.dumps(summary.to_json(), indent=1))
+        atomic_write_text(out / "trials.jsonl", "".join(line + "\n" for line in lines))
+        atomic_write_text(out / "summary.json", json.dumps(summary.to_json(), indent=1))
     if json_output:
         print(json.dumps(summary.to_json()))
         return
@@ -318,7 +311,7 @@ def sweep(
         )
         rows[knob].append({"value": value, **summary.to_json()})
     result = {"n_objects": len(loaded), "trials_per_object": trials_per_object, **rows}
-    _atomic_text(out / "sweep.json", json.dumps(result, indent=1))
+    atomic_write_text(out / "sweep.json", json.dumps(result, indent=1))
     _plot_sweep(rows, out / "sweep.png")
     if json_output:
         print(json.dumps(result))

@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import io
 import json
-import os
-import uuid
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
 
 from grasp_studio.dataset import LABELS_SUFFIX, MODELS_SUFFIX
+from grasp_studio.files import atomic_write_bytes
 from grasp_studio.objects.records import (
     DATASET_POINTS,
     GraspObject,
@@ -30,22 +29,6 @@ from grasp_studio.objects.records import (
     check_name,
 )
 from grasp_studio.voxelize import GRID_RESOLUTION, check_points, voxelize_points
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> Path:
-    """Write ``data`` to a temporary file beside ``path``, then rename it over ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # open(..., "xb") (unlike mkstemp's 0600) gives the usual umask permissions.
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp")
-    try:
-        with open(temporary, "xb") as file:
-            file.write(data)
-        os.replace(temporary, path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
-    return path
 
 
 def _bool_vector(values: np.ndarray, length: int | None, what: str) -> np.ndarray:

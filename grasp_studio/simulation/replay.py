@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from grasp_studio.errors import GraspStudioError
+from grasp_studio.files import atomic_write_bytes
 
 _ARRAYS = ("times", "gripper_poses", "finger_openings", "object_poses")
 
@@ -91,9 +90,9 @@ class Replay:
         stem.parent.mkdir(parents=True, exist_ok=True)
         buffer = io.BytesIO()
         np.savez_compressed(buffer, **{name: getattr(self, name) for name in _ARRAYS})
-        npz = _atomic_write(stem.with_name(stem.name + ".npz"), buffer.getvalue())
+        npz = atomic_write_bytes(stem.with_name(stem.name + ".npz"), buffer.getvalue())
         text = json.dumps(self.metadata(), indent=1).encode()
-        meta = _atomic_write(stem.with_name(stem.name + ".json"), text)
+        meta = atomic_write_bytes(stem.with_name(stem.name + ".json"), text)
         return npz, meta
 
     @classmethod
@@ -143,18 +142,6 @@ class Replay:
 def _stem(path: str | Path) -> Path:
     path = Path(path)
     return path.with_suffix("") if path.suffix in (".npz", ".json") else path
-
-
-def _atomic_write(path: Path, data: bytes) -> Path:
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            stream.write(data)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-    return path
 
 
 class ReplayRecorder:

@@ -34,6 +34,7 @@ import trimesh
 from scipy import ndimage
 
 from grasp_studio.errors import GraspStudioError
+from grasp_studio.files import atomic_write_text
 
 if TYPE_CHECKING:
     from pybullet_utils.bullet_client import BulletClient
@@ -270,14 +271,6 @@ def default_cache_dir() -> Path:
     return Path(os.environ.get("GRASP_STUDIO_CACHE", Path.home() / ".cache" / "grasp_studio"))
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(handle, "w") as stream:
-        stream.write(text)
-    os.replace(temporary, path)
-
-
 def vhacd_collision_model(
     mesh: trimesh.Trimesh, client: BulletClient, *, cache_dir: Path | None = None
 ) -> CollisionModel:
@@ -287,7 +280,7 @@ def vhacd_collision_model(
     hull_file = folder / f"{key}.obj"
     if not hull_file.exists():
         source = folder / f".{key}.source.obj"
-        _atomic_write_text(source, trimesh.exchange.obj.export_obj(mesh))
+        atomic_write_text(source, trimesh.exchange.obj.export_obj(mesh))
         handle, temporary = tempfile.mkstemp(dir=folder, prefix=f".{key}.", suffix=".obj")
         os.close(handle)
         with quiet_stdout():
@@ -392,12 +385,12 @@ def add_object(
         key = mesh_hash(mesh)
         visual_file = folder / f"{key}.obj"
         if not visual_file.exists():
-            _atomic_write_text(
+            atomic_write_text(
                 visual_file, trimesh.exchange.obj.export_obj(mesh, include_normals=False)
             )
         urdf = folder / f"{key}-{len(collision.box_centres)}-{mass:.4f}.urdf"
         if not urdf.exists():
-            _atomic_write_text(urdf, _box_urdf(collision, mass, visual_file))
+            atomic_write_text(urdf, _box_urdf(collision, mass, visual_file))
         # Maximal coordinates: a plain rigid body, much faster than a one-link multibody.
         body = client.loadURDF(
             str(urdf), base_position.tolist(), orientation, useMaximalCoordinates=True

@@ -23,6 +23,7 @@ import trimesh
 import viser
 
 from grasp_studio.errors import GraspStudioError
+from grasp_studio.files import atomic_write_bytes
 from grasp_studio.objects import (
     GENERATED_CATEGORIES,
     KNOWN_CATEGORIES,
@@ -31,7 +32,6 @@ from grasp_studio.objects import (
     list_object_files,
     load_object,
 )
-from grasp_studio.objects.labels import atomic_write_bytes
 from grasp_studio.objects.loading import MESH_SUFFIXES, POINT_CLOUD_SUFFIXES, guess_category
 from grasp_studio.objects.records import LABEL_SUFFIX
 from grasp_studio.planner import GRIPPER_HITS_TABLE, START_BELOW_TABLE
