@@ -257,6 +257,7 @@ def rotate_grids_about_z(
     angle: float,
     *,
     rng: np.random.Generator | None = None,
+    shorter_axes_scale: tuple[float, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rotate a model by an arbitrary yaw: voxel centres → points, rotate, voxelize again.
 
@@ -266,6 +267,11 @@ def rotate_grids_about_z(
     shift-and-resize on the rotated points, exactly what happens to an object seen at that yaw
     in the simulator; labels follow with the same transform, so they stay inside the occupied
     voxels.
+
+    ``shorter_axes_scale`` scales the two axes other than the longest (of the rotated points)
+    before re-voxelizing: a slimmer or squatter instance of the same object. Only factors up to
+    1 are allowed: stretching a shorter axis would spread the one-point-per-voxel shell into
+    holes once the longest side is resized to the grid.
     """
     r = occupancy.shape[0]
     occupied = np.argwhere(occupancy)
@@ -277,6 +283,11 @@ def rotate_grids_about_z(
     centre = np.array([r / 2.0, r / 2.0, 0.0])
     rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     points = (points - centre) @ rotation.T + centre
+    if shorter_axes_scale is not None:
+        if not all(0.0 < f <= 1.0 for f in shorter_axes_scale):
+            raise ValueError(f"shorter-axis scales must be in (0, 1], got {shorter_axes_scale}")
+        shorter = np.delete(np.arange(3), int(np.argmax(np.ptp(points, axis=0))))
+        points[:, shorter] *= np.asarray(shorter_axes_scale, dtype=float)
     grid = voxelize_points(points, transform=grid_transform_for(points, resolution=r))
     new_labels = np.zeros(r**3, dtype=bool)
     new_labels[grid.point_index[labels]] = True
@@ -290,14 +301,30 @@ def augment(
     *,
     yaw_probability: float = 0.5,
     element: int | None = None,
+    shrink: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One of the paper's 8 symmetries (random unless ``element`` is given), then sometimes
-    an arbitrary yaw."""
+    an arbitrary yaw.
+
+    Args:
+        occupancy: (R, R, R) bool grid.
+        graspable: Its labels.
+        rng: Source of every random choice.
+        yaw_probability: Chance of the arbitrary-yaw re-voxelization.
+        element: Dihedral element 0..7 (random when None).
+        shrink: With the yaw, each axis except the longest is scaled by a factor drawn from
+            ``[1 - shrink, 1]`` (0: shape kept).
+    """
     if element is None:
         element = int(rng.integers(8))
     occupancy = dihedral_transform(occupancy, element)
     graspable = dihedral_transform(graspable, element)
     if rng.random() < yaw_probability:
         angle = float(rng.uniform(0.0, np.pi / 2))
-        occupancy, graspable = rotate_grids_about_z(occupancy, graspable, angle, rng=rng)
+        scale = None
+        if shrink > 0:
+            scale = tuple(float(f) for f in rng.uniform(1.0 - shrink, 1.0, size=2))
+        occupancy, graspable = rotate_grids_about_z(
+            occupancy, graspable, angle, rng=rng, shorter_axes_scale=scale
+        )
     return np.ascontiguousarray(occupancy), np.ascontiguousarray(graspable)

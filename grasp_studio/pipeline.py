@@ -16,7 +16,13 @@ from grasp_studio.errors import GraspStudioError
 from grasp_studio.grasp import FRANKA_LIKE, Grasp, GripperSpec
 from grasp_studio.planner import GraspPlan, PlannerConfig, PlanningError, plan_grasp
 from grasp_studio.predict import DEFAULT_THRESHOLD, Predictor
-from grasp_studio.voxelize import VoxelGrid, voxelize_points
+from grasp_studio.voxelize import (
+    DATASET_POINTS,
+    VoxelGrid,
+    network_input_grid,
+    spread_to_occupied,
+    voxelize_points,
+)
 
 
 @dataclass
@@ -25,8 +31,13 @@ class PipelineResult:
 
     Attributes:
         points: (n, 3) object points, world metres.
-        grid: The occupancy grid and its transform (voxel ↔ world).
-        probabilities: (32, 32, 32) predicted graspable probability per voxel.
+        grid: The occupancy grid of all the points and its transform (voxel ↔ world).
+        network_grid: The network's input: a dataset-density subset of the points in the same
+            transform (see :func:`~grasp_studio.voxelize.network_input_grid`); equal to
+            ``grid`` for clouds of at most that many points.
+        network_probabilities: (32, 32, 32) the network's output on ``network_grid``.
+        probabilities: (32, 32, 32) graspable probability per voxel of ``grid``: the
+            network's, carried to voxels only the full cloud fills from their neighbours.
         graspable_voxels: (32, 32, 32) bool: probability ≥ threshold and occupied.
         graspable_point_mask: (n,) bool: points lying in a graspable voxel.
         threshold: Probability threshold used.
@@ -42,6 +53,8 @@ class PipelineResult:
 
     points: np.ndarray
     grid: VoxelGrid
+    network_grid: VoxelGrid
+    network_probabilities: np.ndarray
     probabilities: np.ndarray
     graspable_voxels: np.ndarray
     graspable_point_mask: np.ndarray
@@ -71,6 +84,7 @@ class PipelineResult:
             "table_z": self.table_z,
             "n_points": len(self.points),
             "n_occupied_voxels": int(self.grid.occupancy.sum()),
+            "n_network_voxels": int(self.network_grid.occupancy.sum()),
             "n_graspable_voxels": int(self.graspable_voxels.sum()),
             "n_graspable_points": int(self.graspable_point_mask.sum()),
             "grid": self.grid.transform.to_dict(),
@@ -93,6 +107,7 @@ def run_pipeline(
     planner: PlannerConfig = PlannerConfig(),
     gripper: GripperSpec = FRANKA_LIKE,
     seed: int = 0,
+    network_points: int = DATASET_POINTS,
 ) -> PipelineResult:
     """Points → occupancy grid → graspable voxels → grasp plan.
 
@@ -106,7 +121,9 @@ def run_pipeline(
         threshold: Probability at or above which a voxel counts as graspable.
         planner: Planner settings.
         gripper: Gripper geometry.
-        seed: Planner (K-means) seed.
+        seed: Planner (K-means) seed; also seeds the network's point subset.
+        network_points: The network sees at most this many of the points (the density it was
+            trained on); 0: all of them.
 
     Returns:
         The result; a failed plan is reported in ``result.error``, not raised.
@@ -118,8 +135,12 @@ def run_pipeline(
         raise GraspStudioError(f"threshold must lie in [0, 1], got {threshold}")
     clocks = [(time.perf_counter(), time.process_time())]
     grid = voxelize_points(points)
+    network_grid = network_input_grid(points, grid.transform, max_points=network_points, seed=seed)
     clocks.append((time.perf_counter(), time.process_time()))
-    probabilities = predictor.predict(grid.occupancy)
+    network_probabilities = predictor.predict(network_grid.occupancy)
+    probabilities = spread_to_occupied(
+        network_probabilities, network_grid.occupancy, grid.occupancy
+    )
     clocks.append((time.perf_counter(), time.process_time()))
     graspable_voxels = (probabilities >= threshold) & grid.occupancy
     point_mask = graspable_voxels.reshape(-1)[grid.point_index]
@@ -142,6 +163,8 @@ def run_pipeline(
     return PipelineResult(
         points=object_points,
         grid=grid,
+        network_grid=network_grid,
+        network_probabilities=network_probabilities,
         probabilities=probabilities,
         graspable_voxels=graspable_voxels,
         graspable_point_mask=point_mask,

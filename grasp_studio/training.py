@@ -2,9 +2,13 @@
 
 RMSprop (rho 0.9), learning rate 1e-3 multiplied by sqrt(0.1) whenever the validation loss has
 not improved for 5 epochs, down to 0.5e-6; binary cross-entropy; batch 16. One epoch shows every
-training model once, each under a fresh random augmentation (one of the paper's 8 top-view
-symmetries, and half of the time an arbitrary yaw), so two copies of one model never meet on
-both sides of the split.
+training model under each of the paper's 8 top-view symmetries, and half of those samples also
+under an arbitrary yaw (with the shorter axes slightly shrunk), so two copies of one model never
+meet on both sides of the split.
+
+Two additions to the paper, both switchable in :class:`TrainConfig`: the validated and saved
+weights are an exponential moving average of the trained ones (``ema_decay``; the raw weights
+swung by up to 0.08 validation IoU from one epoch to the next), and the ``shrink`` augmentation.
 
 Files written for ``out = checkpoints/NAME``:
 
@@ -22,14 +26,16 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import torch
 from torch import nn
+from torch.optim.swa_utils import AveragedModel
 
 from grasp_studio.checkpoints import CheckpointInfo, save_checkpoint
 from grasp_studio.dataset import GraspDataset, Split, augment, split_by_model
-from grasp_studio.networks import Architecture, build_network
+from grasp_studio.networks import Architecture, GraspNet, build_network
 from grasp_studio.predict import resolve_device, use_bf16
 
 LOG_FIELDS = ("epoch", "train_loss", "train_iou", "val_loss", "val_iou", "learning_rate", "seconds")
@@ -52,6 +58,9 @@ class TrainConfig:
         levels: Down-sampling stages.
         seed: Seeds the split, the augmentation and the weights.
         yaw_probability: Chance of an arbitrary-yaw augmentation per sample.
+        shrink: With the yaw, the shorter axes are scaled by factors from ``[1 - shrink, 1]``.
+        ema_decay: Per-step decay of the weight average that is validated and saved, after a
+            warm-up (see :func:`warmed_up_average`); 0: the trained weights, as in the paper.
         copies_per_epoch: Augmented copies of each training model per epoch; 8 (each of the
             paper's symmetries once) reproduces the paper's epoch size.
         device: ``auto``, ``cpu`` or ``cuda``.
@@ -72,6 +81,8 @@ class TrainConfig:
     levels: int = 3
     seed: int = 0
     yaw_probability: float = 0.5
+    shrink: float = 0.2
+    ema_decay: float = 0.998
     copies_per_epoch: int = 8
     device: str = "auto"
     precision: str = "auto"
@@ -112,14 +123,38 @@ def _batch_iou(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return torch.where(union > 0, intersection / union.clamp(min=1), torch.ones_like(union))
 
 
+def warmed_up_average(decay: float) -> Callable[..., None]:
+    """Exponential moving average whose decay ramps up as ``(1 + n) / (10 + n)`` to ``decay``.
+
+    The ramp (as in TensorFlow's ``ExponentialMovingAverage`` with ``num_updates``) keeps the
+    average close to the trained weights in short runs instead of near their initialisation.
+    """
+    if not 0.0 <= decay < 1.0:
+        raise ValueError(f"ema_decay must be in [0, 1), got {decay}")
+
+    @torch.no_grad()
+    def update(
+        averaged: list[torch.Tensor], current: list[torch.Tensor], n_averaged: torch.Tensor
+    ) -> None:
+        n = float(n_averaged)
+        step_decay = min(decay, (1.0 + n) / (10.0 + n))
+        if torch.is_floating_point(averaged[0]):
+            torch._foreach_lerp_(averaged, current, 1.0 - step_decay)
+        else:  # batch-norm step counters: take the trained value
+            for a, c in zip(averaged, current, strict=True):
+                a.copy_(c)
+
+    return update
+
+
 def _fixed_validation_set(
-    data: GraspDataset, seed: int, yaw_probability: float
+    data: GraspDataset, seed: int, yaw_probability: float, shrink: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Validation models as they are, plus one seeded augmented copy of each (fixed per run)."""
     rng = np.random.default_rng(seed + 1_000_003)
     occupancy, graspable = [data.occupancy], [data.graspable]
     copies = [
-        augment(o, g, rng, yaw_probability=yaw_probability)
+        augment(o, g, rng, yaw_probability=yaw_probability, shrink=shrink)
         for o, g in zip(data.occupancy, data.graspable, strict=True)
     ]
     occupancy.append(np.stack([c[0] for c in copies]))
@@ -152,6 +187,14 @@ class Trainer:
         self.model = build_network(
             config.architecture, base_width=config.base_width, levels=config.levels
         ).to(self.device, memory_format=torch.channels_last_3d)
+        # The average starts as a copy; with use_buffers the batch-norm statistics follow too.
+        self.average = (
+            AveragedModel(
+                self.model, multi_avg_fn=warmed_up_average(config.ema_decay), use_buffers=True
+            )
+            if config.ema_decay > 0
+            else None
+        )
         self.optimizer = torch.optim.RMSprop(
             self.model.parameters(), lr=config.learning_rate, alpha=config.rho
         )
@@ -171,8 +214,13 @@ class Trainer:
         self.train_set = data.subset(self.split.train)
         val = data.subset(self.split.val)
         self.val_occupancy, self.val_graspable = _fixed_validation_set(
-            val, config.seed, config.yaw_probability
+            val, config.seed, config.yaw_probability, config.shrink
         )
+
+    @property
+    def evaluated_model(self) -> GraspNet:
+        """The weights that are validated and saved: the average, or the trained ones."""
+        return self.model if self.average is None else cast(GraspNet, self.average.module)
 
     # -- state ------------------------------------------------------------------------------
 
@@ -180,6 +228,7 @@ class Trainer:
         """Write the resumable training state (tensors and plain values only)."""
         state = {
             "model": self.model.state_dict(),
+            "average": {} if self.average is None else self.average.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(),
             "epoch": self.epoch,
@@ -209,6 +258,10 @@ class Trainer:
                 f"{path} is a {state['config']['architecture']} run, not {self.config.architecture}"
             )
         self.model.load_state_dict(state["model"])
+        if self.average is not None:
+            if not state.get("average"):
+                raise ValueError(f"{path} has no weight average; resume with --ema-decay 0")
+            self.average.load_state_dict(state["average"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.scheduler.load_state_dict(state["scheduler"])
         self.epoch = int(state["epoch"])
@@ -266,6 +319,7 @@ class Trainer:
                     self.train_set.graspable[sample // copies],
                     self.rng,
                     yaw_probability=self.config.yaw_probability,
+                    shrink=self.config.shrink,
                     element=int(sample % copies) % 8 if copies >= 8 else None,
                 )
                 for sample in batch
@@ -278,20 +332,23 @@ class Trainer:
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer.step()
+            if self.average is not None:
+                self.average.update_parameters(self.model)
             losses.append(float(loss.detach()))
             ious.extend(_batch_iou(logits.detach().float(), y).tolist())
         return float(np.mean(losses)), float(np.mean(ious))
 
     @torch.inference_mode()
     def validate(self) -> tuple[float, float]:
-        """(mean loss, mean per-object IoU) on the fixed validation set."""
-        self.model.eval()
+        """(mean loss, mean per-object IoU) of :attr:`evaluated_model` on the validation set."""
+        model = self.evaluated_model
+        model.eval()
         losses, ious = [], []
         for start in range(0, len(self.val_occupancy), self.config.batch_size):
             x = self._to_tensor(self.val_occupancy[start : start + self.config.batch_size])
             y = self._to_tensor(self.val_graspable[start : start + self.config.batch_size])
             with self._autocast():
-                logits = self.model(x).float()
+                logits = model(x).float()
             losses.append(float(self.loss_fn(logits, y)) * len(x))
             ious.extend(_batch_iou(logits, y).tolist())
         return float(np.sum(losses) / len(self.val_occupancy)), float(np.mean(ious))
@@ -329,7 +386,9 @@ class Trainer:
                 self._append_log(record)
                 if val_iou > self.best_val_iou:
                     self.best_val_iou, self.best_epoch = val_iou, self.epoch
-                    save_checkpoint(self.paths["checkpoint"], self.model, self.checkpoint_info())
+                    save_checkpoint(
+                        self.paths["checkpoint"], self.evaluated_model, self.checkpoint_info()
+                    )
                 self.save_state()
                 if self.progress is not None:
                     self.progress(record)

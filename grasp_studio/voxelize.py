@@ -16,10 +16,15 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
+from scipy import ndimage
 
 from grasp_studio.errors import GraspStudioError
 
 GRID_RESOLUTION = 32
+# Points per object in the grids the networks learned from: the dataset's grids come from
+# sparse point clouds (a dataset mug has ~1550 occupied voxels; 2048 samples of a generated mug
+# give ~1600, a dense 20 000-point shell ~4500), and the networks score such grids best.
+DATASET_POINTS = 2048
 # A hair over one: the far end of the longest side lands on index R-1 (not R-2) despite
 # floating-point rounding; indices are clipped to R-1 anyway.
 _SPAN_FRACTION = 1.0 + 1e-9
@@ -211,3 +216,51 @@ def sample_mesh_surface(
         n_points = int(np.clip(points_per_voxel * mesh.area / (voxel * voxel), 1000, 400_000))
     points, face_index = trimesh.sample.sample_surface(mesh, int(n_points), seed=seed)
     return np.asarray(points, dtype=np.float64), np.asarray(face_index, dtype=np.int64)
+
+
+def network_input_grid(
+    points: np.ndarray,
+    transform: GridTransform,
+    *,
+    max_points: int = DATASET_POINTS,
+    seed: int = 0,
+) -> VoxelGrid:
+    """The occupancy the network sees: at most ``max_points`` of ``points``, voxelized with
+    ``transform``.
+
+    A dense cloud fills more voxels than the sparse clouds the networks were trained on (a
+    20 000-point mug fills about twice as many), and the prediction suffers (mug IoU 0.88 at
+    2 048 points, 0.61 at 20 000). A seeded random subset of dataset size restores the density;
+    ``transform`` is the full cloud's, so both grids share their voxels.
+
+    Args:
+        points: (N, 3) finite points.
+        transform: The grid transform (normally of all the points).
+        max_points: Subset size; 0 or at least N keeps every point.
+        seed: Seeds the subset.
+    """
+    points = check_points(points)
+    if 0 < max_points < len(points):
+        keep = np.random.default_rng(seed).choice(len(points), max_points, replace=False)
+        points = points[keep]
+    return voxelize_points(points, transform=transform)
+
+
+def spread_to_occupied(values: np.ndarray, source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Carry per-voxel ``values`` known on the ``source`` voxels over to the ``target`` voxels.
+
+    A target voxel keeps its own value if it is a source voxel, and otherwise takes the largest
+    value among its 26 neighbours that are source voxels (0 if none). Used to label every voxel
+    of a dense cloud from a prediction made on its sparse subset (:func:`network_input_grid`).
+
+    Args:
+        values: (R, R, R) values (e.g. probabilities), meaningful on ``source``.
+        source: (R, R, R) bool, the voxels the values belong to.
+        target: (R, R, R) bool, the voxels to give values to.
+
+    Returns:
+        (R, R, R) float32, zero outside ``target``.
+    """
+    known = np.where(source, values, 0.0).astype(np.float32)
+    spread = np.where(source, known, ndimage.maximum_filter(known, size=3, mode="constant"))
+    return np.where(target, spread, 0.0).astype(np.float32)

@@ -152,6 +152,20 @@ def test_quarter_turn_by_resampling_matches_the_exact_rotation() -> None:
         assert (resampled & near).sum() / resampled.sum() > 0.97
 
 
+def test_shrink_slims_the_shorter_axes_and_keeps_labels_inside() -> None:
+    occupancy, graspable = make_rod_model(np.random.default_rng(0))
+    plain, _ = rotate_grids_about_z(occupancy, graspable, 0.0)
+    slim, labels = rotate_grids_about_z(occupancy, graspable, 0.0, shorter_axes_scale=(0.7, 0.7))
+    assert not (labels & ~slim).any() and labels.any()
+    extent = lambda grid: np.ptp(np.argwhere(grid), axis=0)  # noqa: E731
+    longest = int(np.argmax(extent(plain)))
+    assert extent(slim)[longest] == extent(plain)[longest] == 31  # still spans the grid
+    shorter = [axis for axis in range(3) if axis != longest]
+    assert (extent(slim)[shorter] < 0.8 * extent(plain)[shorter] + 1).all()
+    with pytest.raises(ValueError, match="shorter-axis scales"):
+        rotate_grids_about_z(occupancy, graspable, 0.0, shorter_axes_scale=(1.2, 1.0))
+
+
 def test_augment_is_seeded() -> None:
     occupancy, graspable = make_rod_model(np.random.default_rng(0))
     first = augment(occupancy, graspable, np.random.default_rng(5), yaw_probability=1.0)

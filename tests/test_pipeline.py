@@ -51,7 +51,8 @@ def mug_points() -> np.ndarray:
 
 def test_pipeline_hands_the_predicted_part_to_the_planner(mug_points) -> None:
     predictor = HandlePredictor(cut=0.05, points=mug_points)
-    result = run_pipeline(mug_points, predictor, table_z=0.0)  # type: ignore[arg-type]
+    # All points to the network: the exact hand-off (a subset blurs the cut by a voxel).
+    result = run_pipeline(mug_points, predictor, table_z=0.0, network_points=0)  # type: ignore[arg-type]
     assert result.error is None and result.plan is not None
     for timings in (result.timings, result.cpu_timings):
         assert set(timings) == {"voxelize_ms", "predict_ms", "plan_ms", "total_ms"}
@@ -64,6 +65,24 @@ def test_pipeline_hands_the_predicted_part_to_the_planner(mug_points) -> None:
     np.testing.assert_array_equal(result.plan.graspable_points, chosen)
     assert result.grasp is not None and result.grasp.position[0] > 0.04
     json.dumps(result.summary())
+
+
+def test_network_sees_a_dataset_density_subset(mug_points) -> None:
+    seen: list[np.ndarray] = []
+
+    class Recording(HandlePredictor):
+        def predict(self, occupancy: np.ndarray) -> np.ndarray:
+            seen.append(occupancy)
+            return super().predict(occupancy)
+
+    predictor = Recording(cut=0.05, points=mug_points)
+    result = run_pipeline(mug_points, predictor, table_z=0.0)  # type: ignore[arg-type]
+    assert np.array_equal(seen[-1], result.network_grid.occupancy)
+    assert len(result.network_grid.point_index) == 2048 < len(mug_points)
+    assert result.network_grid.occupancy.sum() < result.grid.occupancy.sum()
+    assert result.summary()["n_network_voxels"] == int(result.network_grid.occupancy.sum())
+    whole = run_pipeline(mug_points, predictor, table_z=0.0, network_points=0)  # type: ignore[arg-type]
+    assert np.array_equal(whole.network_grid.occupancy, whole.grid.occupancy)
 
 
 def test_pipeline_reports_planning_failure_instead_of_raising(mug_points) -> None:

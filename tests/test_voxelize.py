@@ -7,8 +7,10 @@ import trimesh
 from grasp_studio.voxelize import (
     VoxelizeError,
     grid_transform_for,
+    network_input_grid,
     occupied_centres,
     sample_mesh_surface,
+    spread_to_occupied,
     voxelize_points,
 )
 
@@ -84,3 +86,35 @@ def test_mesh_sampling_density_control_and_determinism() -> None:
     again, _ = sample_mesh_surface(mesh, points_per_voxel=16)
     assert np.array_equal(dense, again)
     assert faces.shape == (len(dense),)
+
+
+def test_network_input_grid_is_a_seeded_subset_in_the_same_frame() -> None:
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
+    points, _ = sample_mesh_surface(sphere, n_points=20_000)
+    full = voxelize_points(points)
+    sparse = network_input_grid(points, full.transform, max_points=2048, seed=3)
+    assert sparse.transform is full.transform and len(sparse.point_index) == 2048
+    assert not (sparse.occupancy & ~full.occupancy).any()  # a subset of the same voxels
+    assert sparse.occupancy.sum() < 0.8 * full.occupancy.sum()  # and visibly sparser
+    again = network_input_grid(points, full.transform, max_points=2048, seed=3)
+    assert np.array_equal(again.occupancy, sparse.occupancy)
+    for keep_all in (0, len(points), 10 * len(points)):
+        grid = network_input_grid(points, full.transform, max_points=keep_all)
+        assert np.array_equal(grid.occupancy, full.occupancy)
+
+
+def test_spread_to_occupied_takes_the_largest_known_neighbour() -> None:
+    source = np.zeros((4, 4, 4), dtype=bool)
+    source[1, 1, 1] = source[1, 1, 3] = True
+    values = np.zeros((4, 4, 4), dtype=np.float32)
+    values[1, 1, 1], values[1, 1, 3] = 0.9, 0.2
+    values[0, 0, 0] = 5.0  # not a source voxel: ignored
+    target = source.copy()
+    target[1, 1, 2] = True  # between both: the larger
+    target[2, 2, 0] = True  # next to (1, 1, 1) only
+    target[3, 3, 3] = True  # no source neighbour
+    spread = spread_to_occupied(values, source, target)
+    assert spread[1, 1, 1] == pytest.approx(0.9) and spread[1, 1, 3] == pytest.approx(0.2)
+    assert spread[1, 1, 2] == pytest.approx(0.9) and spread[2, 2, 0] == pytest.approx(0.9)
+    assert spread[3, 3, 3] == 0.0 and spread[0, 0, 0] == 0.0
+    assert spread.dtype == np.float32

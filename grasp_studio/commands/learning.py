@@ -33,6 +33,8 @@ def train(
     resume: bool = False,
     limit_models: int = 0,
     copies_per_epoch: int = 8,
+    shrink: float = 0.2,
+    ema_decay: float = 0.998,
 ) -> None:
     """Train a network with the paper's recipe (RMSprop, plateau decay, BCE, batch 16).
 
@@ -51,6 +53,9 @@ def train(
         resume: Continue from OUT.state.pt.
         limit_models: Use only the first N models of each category (0: all); for quick checks.
         copies_per_epoch: Augmented copies of each model per epoch (8: the paper's epoch size).
+        shrink: Arbitrary-yaw copies also scale the shorter axes by factors from [1-shrink, 1].
+        ema_decay: Per-step decay of the weight average that is validated and saved (0: the
+            trained weights, as in the paper).
     """
     import numpy as np
     from tqdm import tqdm
@@ -79,6 +84,8 @@ def train(
         device=device,
         precision=precision,
         copies_per_epoch=copies_per_epoch,
+        shrink=shrink,
+        ema_decay=ema_decay,
         threads=threads,
         max_minutes=max_minutes,
     )

@@ -15,7 +15,7 @@ import numpy as np
 import trimesh
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.voxelize import sample_mesh_surface
+from grasp_studio.voxelize import DATASET_POINTS, sample_mesh_surface
 
 KNOWN_CATEGORIES: tuple[str, ...] = ("mug", "chair", "knife", "guitar", "lamp")
 NOVEL_CATEGORIES: tuple[str, ...] = ("pan", "hammer", "bottle", "spatula", "cup", "screwdriver")
@@ -42,11 +42,6 @@ PLAUSIBLE_SIZE_RANGE: tuple[float, float] = (0.03, 0.60)
 DEFAULT_UNKNOWN_SIZE = 0.20
 
 LABEL_SUFFIX = ".labels.npz"
-# Surface samples per mesh that make grids look like the paper's: its grids come from sparse
-# point clouds (a dataset mug has ~1550 occupied voxels; 2048 samples of a generated mug give
-# ~1600, a dense shell ~4500), and the trained network scores the sparse grids better (see
-# the object layer's report).
-DATASET_POINTS = 2048
 
 _SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
