@@ -7,7 +7,9 @@ about size:
 * encoder: ``levels`` stages at 32³, 16³, 8³ (then a bottleneck at 4³), each stage a block of
   3×3×3 conv + batch norm + ReLU, followed by 2×2×2 max-pooling; channels double per stage;
 * decoder: per stage, 2× up-sampling (transposed conv) and a block;
-* head: 1×1×1 conv (+ sigmoid, applied by :meth:`GraspNet.probabilities`).
+* head: 1×1×1 conv (+ sigmoid, applied by :meth:`GraspNet.probabilities`);
+* optional channel dropout after the bottleneck, "at the end of the contracting path" as in the
+  original U-Net (Ronneberger et al. 2015); it has no weights, so checkpoints load either way.
 
 The differences, as in the paper:
 
@@ -86,10 +88,18 @@ class GraspNet(nn.Module):
     uses_skips: bool
     block: type[nn.Module]
 
-    def __init__(self, *, base_width: int = DEFAULT_BASE_WIDTH, levels: int = DEFAULT_LEVELS):
+    def __init__(
+        self,
+        *,
+        base_width: int = DEFAULT_BASE_WIDTH,
+        levels: int = DEFAULT_LEVELS,
+        dropout: float = 0.0,
+    ):
         super().__init__()
         if base_width < 1 or levels < 1:
             raise ValueError("base_width and levels must be positive")
+        if not 0.0 <= dropout < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {dropout}")
         self.base_width = base_width
         self.levels = levels
         widths = [base_width * 2**i for i in range(levels + 1)]
@@ -100,6 +110,7 @@ class GraspNet(nn.Module):
             in_channels = width
         self.pool = nn.MaxPool3d(2)
         self.bottleneck = self.block(widths[-2], widths[-1])
+        self.dropout = nn.Dropout3d(dropout) if dropout > 0 else nn.Identity()
         self.upsample = nn.ModuleList()
         self.decoder = nn.ModuleList()
         for level in reversed(range(levels)):
@@ -122,7 +133,7 @@ class GraspNet(nn.Module):
             x = stage(x)
             skips.append(x)
             x = self.pool(x)
-        x = self.bottleneck(x)
+        x = self.dropout(self.bottleneck(x))
         for up, stage, skip in zip(self.upsample, self.decoder, reversed(skips), strict=True):
             x = up(x)
             if self.uses_skips:
@@ -177,15 +188,16 @@ def build_network(
     *,
     base_width: int = DEFAULT_BASE_WIDTH,
     levels: int = DEFAULT_LEVELS,
+    dropout: float = 0.0,
 ) -> GraspNet:
-    """Construct one of the three networks by name.
+    """Construct one of the three networks by name (``dropout``: after the bottleneck).
 
     Raises:
         ValueError: for an unknown architecture name.
     """
     if architecture not in NETWORKS:
         raise ValueError(f"unknown architecture {architecture!r}; choose one of {ARCHITECTURES}")
-    return NETWORKS[architecture](base_width=base_width, levels=levels)
+    return NETWORKS[architecture](base_width=base_width, levels=levels, dropout=dropout)
 
 
 def count_parameters(model: nn.Module) -> int:

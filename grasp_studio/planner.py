@@ -280,6 +280,30 @@ class GraspPlan:
         """Number of grasp candidates (clusters)."""
         return len(self.centroids)
 
+    def path_grasp(self, candidate: int, path: int) -> Grasp:
+        """The grasp of any path of any candidate, built as the chosen :attr:`grasp` is.
+
+        Raises:
+            GraspStudioError: if the path was not checked to the end (no depth or width).
+        """
+        m, n = self.depths.shape
+        if not (0 <= candidate < m and 0 <= path < n):
+            raise GraspStudioError(f"no path {path} of candidate {candidate} in a {m}×{n} plan")
+        if not np.isfinite([self.depths[candidate, path], self.widths[candidate, path]]).all():
+            raise GraspStudioError(
+                f"path {path} of candidate {candidate} has no grasp: "
+                f"it failed the {REASONS[self.reasons[candidate, path]]} check"
+            )
+        return _path_grasp(
+            self.centroids,
+            self.approach_directions,
+            self.closing_directions,
+            self.depths,
+            self.widths,
+            candidate,
+            path,
+        )
+
     def reason_counts(self) -> dict[str, int]:
         """How many paths ended with each reason code, over all candidates."""
         counts = np.bincount(self.reasons.ravel(), minlength=len(REASONS))
@@ -971,12 +995,7 @@ def _plan_grasp(
     chosen = int(np.argmin(best_scores))
     best_scores = np.where(best_paths >= 0, best_scores, np.nan)
     path = int(best_paths[chosen])
-    grasp = Grasp(
-        position=candidates[chosen] + depths[chosen, path] * approach[path],
-        approach=approach[path].copy(),
-        closing=closing[chosen, path].copy(),
-        width=float(widths[chosen, path]),
-    )
+    grasp = _path_grasp(candidates, approach, closing, depths, widths, chosen, path)
     _lap(timings, "select_ms", tick)
     timings["total_ms"] = (time.perf_counter() - start_time) * 1e3
     return GraspPlan(
@@ -1014,6 +1033,24 @@ def _plan_grasp(
         gripper=gripper,
         seed=seed,
         timings=timings,
+    )
+
+
+def _path_grasp(
+    centroids: np.ndarray,
+    approach: np.ndarray,
+    closing: np.ndarray,
+    depths: np.ndarray,
+    widths: np.ndarray,
+    candidate: int,
+    path: int,
+) -> Grasp:
+    """The grasp of one path: fingertips ``depth`` past the candidate along the approach."""
+    return Grasp(
+        position=centroids[candidate] + depths[candidate, path] * approach[path],
+        approach=approach[path].copy(),
+        closing=closing[candidate, path].copy(),
+        width=float(widths[candidate, path]),
     )
 
 

@@ -56,6 +56,7 @@ class TrainConfig:
         rho: RMSprop smoothing constant (paper: 0.9).
         base_width: Channels of the first stage.
         levels: Down-sampling stages.
+        dropout: Channel dropout after the bottleneck (0: none, as the paper describes).
         seed: Seeds the split, the augmentation and the weights.
         yaw_probability: Chance of an arbitrary-yaw augmentation per sample.
         shrink: With the yaw, the shorter axes are scaled by factors from ``[1 - shrink, 1]``.
@@ -79,6 +80,7 @@ class TrainConfig:
     rho: float = 0.9
     base_width: int = 16
     levels: int = 3
+    dropout: float = 0.0
     seed: int = 0
     yaw_probability: float = 0.5
     shrink: float = 0.2
@@ -185,7 +187,10 @@ class Trainer:
         self.device = resolve_device(config.device)
         self.bf16 = use_bf16(self.device, config.precision)  # type: ignore[arg-type]
         self.model = build_network(
-            config.architecture, base_width=config.base_width, levels=config.levels
+            config.architecture,
+            base_width=config.base_width,
+            levels=config.levels,
+            dropout=config.dropout,
         ).to(self.device, memory_format=torch.channels_last_3d)
         # The average starts as a copy; with use_buffers the batch-norm statistics follow too.
         self.average = (

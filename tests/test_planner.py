@@ -332,6 +332,24 @@ def test_planning_is_deterministic(mug) -> None:
     assert first.grasp.to_dict() == second.grasp.to_dict()
 
 
+def test_any_checked_path_gives_its_grasp(mug) -> None:
+    points, handle = mug
+    plan = plan_grasp(points, points[handle], table_z=0.0)
+    chosen = plan.path_grasp(plan.chosen_candidate, plan.chosen_path)
+    assert chosen.to_dict() == plan.grasp.to_dict()
+    for candidate, path in enumerate(plan.best_paths):
+        if path >= 0:  # each candidate's best path is a grasp at its depth along the approach
+            grasp = plan.path_grasp(candidate, int(path))
+            offset = grasp.position - plan.centroids[candidate]
+            assert np.allclose(offset, plan.depths[candidate, path] * grasp.approach)
+    unchecked = np.argwhere(~np.isfinite(plan.depths))
+    assert len(unchecked)
+    with pytest.raises(GraspStudioError, match="has no grasp"):
+        plan.path_grasp(*map(int, unchecked[0]))
+    with pytest.raises(GraspStudioError, match="no path"):
+        plan.path_grasp(0, -1)
+
+
 def test_voxel_mean_scoring_picks_nearly_the_same_path(mug) -> None:
     points, handle = mug
     fine = plan_grasp(

@@ -35,6 +35,7 @@ def train(
     copies_per_epoch: int = 8,
     shrink: float = 0.2,
     ema_decay: float = 0.998,
+    dropout: float = 0.0,
 ) -> None:
     """Train a network with the paper's recipe (RMSprop, plateau decay, BCE, batch 16).
 
@@ -56,6 +57,7 @@ def train(
         shrink: Arbitrary-yaw copies also scale the shorter axes by factors from [1-shrink, 1].
         ema_decay: Per-step decay of the weight average that is validated and saved (0: the
             trained weights, as in the paper).
+        dropout: Channel dropout after the bottleneck during training (0: none).
     """
     import numpy as np
     from tqdm import tqdm
@@ -86,6 +88,7 @@ def train(
         copies_per_epoch=copies_per_epoch,
         shrink=shrink,
         ema_decay=ema_decay,
+        dropout=dropout,
         threads=threads,
         max_minutes=max_minutes,
     )
@@ -131,6 +134,7 @@ def eval_(
     threshold: float = 0.5,
     device: str = "auto",
     precision: Literal["auto", "fp32", "bf16"] = "auto",
+    symmetries: Literal[1, 8] = 1,
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
 ) -> None:
     """Evaluate a checkpoint: IoU of the graspable class per object, category and overall.
@@ -143,13 +147,17 @@ def eval_(
         threshold: Probability above which a voxel counts as graspable.
         device: auto, cpu or cuda.
         precision: auto uses bf16 autocast where the hardware supports it.
+        symmetries: 8 averages each prediction over the 8 top-view symmetries (test-time
+            augmentation, 8× the compute); 1 is what the pipeline and the studio use.
         json_output: Print one JSON object instead of a table.
     """
     from grasp_studio.dataset import Split, load_dataset
     from grasp_studio.evaluation import evaluate
     from grasp_studio.predict import Predictor
 
-    predictor = Predictor.from_checkpoint(checkpoint, device=device, precision=precision)
+    predictor = Predictor.from_checkpoint(
+        checkpoint, device=device, precision=precision, symmetries=symmetries
+    )
     dataset = load_dataset(data)
     if split != "all":
         if predictor.info.split is None:

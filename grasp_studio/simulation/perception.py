@@ -129,10 +129,30 @@ def degrade_points(
         noise: Gaussian σ in voxel units of the 32³ grid (0 for none).
         rng: Seeded generator.
     """
+    return degrade_points_indexed(points, density=density, noise=noise, rng=rng)[0]
+
+
+def degrade_points_indexed(
+    points: np.ndarray,
+    *,
+    density: float,
+    noise: float,
+    rng: np.random.Generator,
+    resolution: int = GRID_RESOLUTION,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`degrade_points`, also saying which input row each kept point came from.
+
+    The studio needs the rows: painted labels follow their points through the knobs.
+
+    Returns:
+        ``(points (M, 3), source_index (M,))``.
+    """
+    source = np.arange(len(points))
     if density < 1.0 and len(points):
         keep = max(1, round(density * len(points)))
-        points = points[np.sort(rng.choice(len(points), keep, replace=False))]
-    if noise > 0.0 and len(points):
-        longest = float((points.max(axis=0) - points.min(axis=0)).max())
-        points = points + rng.normal(0.0, noise * longest / GRID_RESOLUTION, size=points.shape)
-    return points
+        source = np.sort(rng.choice(len(points), keep, replace=False))
+    kept = points[source]
+    if noise > 0.0 and len(kept):
+        longest = float((kept.max(axis=0) - kept.min(axis=0)).max())
+        kept = kept + rng.normal(0.0, noise * longest / resolution, size=kept.shape)
+    return kept, source

@@ -47,7 +47,6 @@ from grasp_studio.studio.state import (
     StudioError,
     StudioSession,
     compute_pipeline,
-    grasp_for_path,
     run_grasp_trial,
     trial_config,
 )
@@ -1079,7 +1078,7 @@ class ClientView:
         candidate = self.picked_candidate()
         if candidate == plan.chosen_candidate:
             return plan.grasp
-        return grasp_for_path(plan, candidate, int(plan.best_paths[candidate]))
+        return plan.path_grasp(candidate, int(plan.best_paths[candidate]))
 
     # --- trials and replay ---------------------------------------------------------------
 

@@ -311,18 +311,15 @@ def perturb_points(
         raise StudioError(f"density must be in (0, 1], got {density}")
     if not noise_voxels >= 0.0:
         raise StudioError(f"noise must be ≥ 0 voxels, got {noise_voxels}")
-    # Same draws as grasp_studio.simulation.perception.degrade_points (the simulator's knobs),
-    # which returns only the points: the studio also needs where each came from.
-    rng = np.random.default_rng(seed)
-    source = np.arange(len(points))
-    if density < 1.0:
-        count = max(1, round(density * len(points)))
-        source = np.sort(rng.choice(len(points), count, replace=False))
-    kept = np.asarray(points, dtype=np.float64)[source]
-    if noise_voxels > 0.0:
-        longest = float((kept.max(axis=0) - kept.min(axis=0)).max())
-        kept = kept + rng.normal(0.0, noise_voxels * longest / resolution, size=kept.shape)
-    return kept, source
+    from grasp_studio.simulation.perception import degrade_points_indexed
+
+    return degrade_points_indexed(
+        np.asarray(points, dtype=np.float64),
+        density=density,
+        noise=noise_voxels,
+        rng=np.random.default_rng(seed),
+        resolution=resolution,
+    )
 
 
 def voxel_iou(first: np.ndarray, second: np.ndarray) -> float | None:
@@ -621,17 +618,6 @@ def compute_pipeline(request: PipelineRequest, registry: NetworkRegistry, table_
         error = failure
     timings = {**result.timings, "plan_ms": (time.perf_counter() - tick) * 1e3}
     return dataclasses.replace(result, plan=plan, error=error, timings=timings)
-
-
-def grasp_for_path(plan: Any, candidate: int, path: int) -> Grasp:
-    """The grasp of any path of a plan, built as the planner builds its chosen one."""
-    approach = plan.approach_directions[path]
-    return Grasp(
-        position=plan.centroids[candidate] + plan.depths[candidate, path] * approach,
-        approach=approach.copy(),
-        closing=plan.closing_directions[candidate, path].copy(),
-        width=float(plan.widths[candidate, path]),
-    )
 
 
 def grasp_in_placement(grasp: Grasp, placement: dict[str, float], table_z: float) -> Grasp:
