@@ -20,7 +20,6 @@ from grasp_studio.networks import GraspNet
 
 Precision = Literal["auto", "fp32", "bf16"]
 DEFAULT_THRESHOLD = 0.5
-SYMMETRY_CHOICES = (1, 8)
 
 
 def cpu_has_fast_bf16() -> bool:
@@ -56,39 +55,23 @@ class Predictor:
         info: Its checkpoint metadata.
         device: Where it runs.
         bf16: Whether inference uses bf16 autocast.
-        symmetries: 1, or 8 to average the prediction over the paper's 8 top-view symmetries
-            (test-time augmentation: the networks were trained on all 8; costs 8× the compute).
     """
 
     model: GraspNet
     info: CheckpointInfo
     device: torch.device
     bf16: bool
-    symmetries: int = 1
-
-    def __post_init__(self) -> None:
-        if self.symmetries not in SYMMETRY_CHOICES:
-            raise GraspStudioError(f"symmetries must be 1 or 8, got {self.symmetries}")
 
     @classmethod
     def from_checkpoint(
-        cls,
-        path: str | Path,
-        *,
-        device: str = "auto",
-        precision: Precision = "auto",
-        symmetries: int = 1,
+        cls, path: str | Path, *, device: str = "auto", precision: Precision = "auto"
     ) -> Predictor:
         """Load a checkpoint (see :func:`grasp_studio.checkpoints.load_checkpoint`)."""
         torch_device = resolve_device(device)
         model, info = load_checkpoint(path, device=torch_device)
         model = model.to(memory_format=torch.channels_last_3d)
         return cls(
-            model=model,
-            info=info,
-            device=torch_device,
-            bf16=use_bf16(torch_device, precision),
-            symmetries=symmetries,
+            model=model, info=info, device=torch_device, bf16=use_bf16(torch_device, precision)
         )
 
     @property
@@ -105,17 +88,10 @@ class Predictor:
                 f"occupancy batch must have shape (B, R, R, R), got {grids.shape}"
             )
         x = torch.from_numpy(grids.astype(np.float32, copy=False)).to(self.device)[:, None]
-        if self.symmetries == 8:  # all 8 views of every grid in one batch
-            x = torch.cat([_dihedral(x, element) for element in range(8)])
         x = x.contiguous(memory_format=torch.channels_last_3d)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
-            probabilities = self.model.probabilities(x).float()
-        if self.symmetries == 8:
-            views = probabilities.chunk(8)
-            probabilities = torch.stack(
-                [_dihedral(view, element, inverse=True) for element, view in enumerate(views)]
-            ).mean(dim=0)
-        return probabilities[:, 0].cpu().numpy()
+            probabilities = self.model.probabilities(x)
+        return probabilities[:, 0].float().cpu().numpy()
 
     def predict(self, occupancy: np.ndarray) -> np.ndarray:
         """Probabilities (R, R, R) float32 that each voxel is graspable.
@@ -127,14 +103,3 @@ class Predictor:
         if grid.ndim != 3 or len(set(grid.shape)) != 1:
             raise GraspStudioError(f"occupancy must have shape (R, R, R), got {grid.shape}")
         return self.predict_batch(grid[None])[0]
-
-
-def _dihedral(grids: torch.Tensor, element: int, *, inverse: bool = False) -> torch.Tensor:
-    """:func:`grasp_studio.dataset.dihedral_transform` on (B, C, X, Y, Z) tensors, or its
-    inverse."""
-    flip, turns = element >= 4, element % 4
-    if inverse:
-        turned = torch.rot90(grids, -turns, dims=(2, 3))
-        return torch.flip(turned, dims=(2,)) if flip else turned
-    flipped = torch.flip(grids, dims=(2,)) if flip else grids
-    return torch.rot90(flipped, turns, dims=(2, 3))

@@ -13,7 +13,6 @@ from grasp_studio.checkpoints import (
     read_checkpoint_info,
     save_checkpoint,
 )
-from grasp_studio.errors import GraspStudioError
 from grasp_studio.networks import build_network
 from grasp_studio.predict import Predictor
 from tests.conftest import RESUNET_CHECKPOINT
@@ -84,28 +83,3 @@ def test_shipped_checkpoint_has_its_metadata() -> None:
     assert info.architecture == "resunet"
     assert info.data_sha256 and info.split is not None and info.epochs >= 1
     assert RESUNET_CHECKPOINT.stat().st_size < 10_000_000
-
-
-def test_symmetry_averaging_is_the_mean_of_the_eight_views(tmp_path: Path) -> None:
-    from grasp_studio.dataset import dihedral_transform
-    from tests.conftest import make_rod_model
-
-    path = _small_checkpoint(tmp_path / "net.safetensors")
-    single = Predictor.from_checkpoint(path, precision="fp32")
-    averaged = Predictor.from_checkpoint(path, precision="fp32", symmetries=8)
-    occupancy, _ = make_rod_model(np.random.default_rng(0))
-    views = []
-    for element in range(8):
-        view = single.predict(np.ascontiguousarray(dihedral_transform(occupancy, element)))
-        # Undo the view: inverse rotation, then the flip.
-        view = np.rot90(view, k=-(element % 4), axes=(0, 1))
-        views.append(view[::-1] if element >= 4 else view)
-    expected = np.mean(views, axis=0)
-    result = averaged.predict(occupancy)
-    assert np.allclose(result, expected, atol=1e-5)
-    # It does change the answer (an untrained net stays near its prior: differences are small).
-    assert np.abs(result - single.predict(occupancy)).max() > 1e-7
-    batch = averaged.predict_batch(np.stack([occupancy, occupancy[::-1].copy()]))
-    assert np.allclose(batch[0], result, atol=1e-5)
-    with pytest.raises(GraspStudioError, match="symmetries"):
-        Predictor.from_checkpoint(path, symmetries=4)

@@ -134,7 +134,6 @@ def eval_(
     threshold: float = 0.5,
     device: str = "auto",
     precision: Literal["auto", "fp32", "bf16"] = "auto",
-    symmetries: Literal[1, 8] = 1,
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
 ) -> None:
     """Evaluate a checkpoint: IoU of the graspable class per object, category and overall.
@@ -147,17 +146,13 @@ def eval_(
         threshold: Probability above which a voxel counts as graspable.
         device: auto, cpu or cuda.
         precision: auto uses bf16 autocast where the hardware supports it.
-        symmetries: 8 averages each prediction over the 8 top-view symmetries (test-time
-            augmentation, 8× the compute); 1 is what the pipeline and the studio use.
         json_output: Print one JSON object instead of a table.
     """
     from grasp_studio.dataset import Split, load_dataset
     from grasp_studio.evaluation import evaluate
     from grasp_studio.predict import Predictor
 
-    predictor = Predictor.from_checkpoint(
-        checkpoint, device=device, precision=precision, symmetries=symmetries
-    )
+    predictor = Predictor.from_checkpoint(checkpoint, device=device, precision=precision)
     dataset = load_dataset(data)
     if split != "all":
         if predictor.info.split is None:
