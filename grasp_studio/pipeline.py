@@ -135,11 +135,13 @@ def run_pipeline(
         raise GraspStudioError(f"threshold must lie in [0, 1], got {threshold}")
     clocks = [(time.perf_counter(), time.process_time())]
     grid = voxelize_points(points)
-    network_grid = network_input_grid(points, grid.transform, max_points=network_points, seed=seed)
+    network_grid = network_input_grid(points, grid, max_points=network_points, seed=seed)
     clocks.append((time.perf_counter(), time.process_time()))
     network_probabilities = predictor.predict(network_grid.occupancy)
-    probabilities = spread_to_occupied(
-        network_probabilities, network_grid.occupancy, grid.occupancy
+    probabilities = (
+        network_probabilities
+        if network_grid is grid  # the network saw every point: nothing to carry over
+        else spread_to_occupied(network_probabilities, network_grid.occupancy, grid.occupancy)
     )
     clocks.append((time.perf_counter(), time.process_time()))
     graspable_voxels = (probabilities >= threshold) & grid.occupancy

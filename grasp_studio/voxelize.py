@@ -220,30 +220,29 @@ def sample_mesh_surface(
 
 def network_input_grid(
     points: np.ndarray,
-    transform: GridTransform,
+    grid: VoxelGrid,
     *,
     max_points: int = DATASET_POINTS,
     seed: int = 0,
 ) -> VoxelGrid:
-    """The occupancy the network sees: at most ``max_points`` of ``points``, voxelized with
-    ``transform``.
+    """The occupancy the network sees: at most ``max_points`` of ``points``, voxelized in
+    ``grid``'s transform.
 
     A dense cloud fills more voxels than the sparse clouds the networks were trained on (a
     20 000-point mug fills about twice as many), and the prediction suffers (mug IoU 0.88 at
     2 048 points, 0.61 at 20 000). A seeded random subset of dataset size restores the density;
-    ``transform`` is the full cloud's, so both grids share their voxels.
+    it shares the full cloud's voxels.
 
     Args:
-        points: (N, 3) finite points.
-        transform: The grid transform (normally of all the points).
+        points: (N, 3) finite points, the ones ``grid`` was made from.
+        grid: The grid of all the points; returned as it is when no subset is needed.
         max_points: Subset size; 0 or at least N keeps every point.
         seed: Seeds the subset.
     """
-    points = check_points(points)
-    if 0 < max_points < len(points):
-        keep = np.random.default_rng(seed).choice(len(points), max_points, replace=False)
-        points = points[keep]
-    return voxelize_points(points, transform=transform)
+    if not 0 < max_points < len(points):
+        return grid
+    keep = np.random.default_rng(seed).choice(len(points), max_points, replace=False)
+    return voxelize_points(np.asarray(points)[keep], transform=grid.transform)
 
 
 def spread_to_occupied(values: np.ndarray, source: np.ndarray, target: np.ndarray) -> np.ndarray:

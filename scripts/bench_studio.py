@@ -29,7 +29,11 @@ import numpy as np
 
 from grasp_studio.studio.app import ClientView, Studio, StudioConfig
 from grasp_studio.studio.selection import CameraView, StrokeSelector
-from grasp_studio.studio.testing import CHROMIUM_ARGS, offline_client, remove_offline_client
+from grasp_studio.studio.testing import (
+    launch_headless_chromium,
+    offline_client,
+    remove_offline_client,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -163,13 +167,7 @@ def bench_page_load(studio: Studio, repeats: int) -> dict[str, object]:
         drop_view(studio, view)
     loads, connected = [], []
     with sync_playwright() as playwright:
-        context = playwright.chromium.launch_persistent_context(
-            tempfile.mkdtemp(prefix="chromium-profile-"),
-            executable_path=shutil.which("chromium"),
-            headless=True,
-            args=CHROMIUM_ARGS,
-            viewport={"width": 1280, "height": 800},
-        )
+        context = launch_headless_chromium(playwright, width=1280, height=800)
         for _ in range(repeats):
             page = context.new_page()
             tick = time.perf_counter()

@@ -52,7 +52,7 @@ def measure(predictor: Predictor, *, objects: int, points: int, sparse: list[int
                 name = "dense" if n == points else f"sparse {n}"
                 scores.setdefault(name, {}).setdefault(category, []).append(iou(predicted, truth))
                 if n == points:
-                    subset = network_input_grid(cloud, grid.transform, seed=seed)
+                    subset = network_input_grid(cloud, grid, seed=seed)
                     probabilities = spread_to_occupied(
                         predictor.predict(subset.occupancy), subset.occupancy, grid.occupancy
                     )

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import io
 import shutil
-import tempfile
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -24,7 +23,7 @@ from grasp_studio.studio.app import ClientView, Studio, StudioConfig
 from grasp_studio.studio.scene import NOT_GRASPABLE_COLOR
 from grasp_studio.studio.selection import CameraView, StrokeSelector
 from grasp_studio.studio.state import NetworkRegistry
-from grasp_studio.studio.testing import CHROMIUM_ARGS
+from grasp_studio.studio.testing import launch_headless_chromium
 
 pytestmark = pytest.mark.browser
 
@@ -74,13 +73,7 @@ def browser(studio: Studio) -> Iterator[tuple[object, ClientView]]:
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as playwright:
-        context = playwright.chromium.launch_persistent_context(
-            tempfile.mkdtemp(prefix="chromium-profile-"),
-            executable_path=shutil.which("chromium"),
-            headless=True,
-            args=CHROMIUM_ARGS,
-            viewport=VIEWPORT,
-        )
+        context = launch_headless_chromium(playwright, **VIEWPORT)
         page = context.new_page()
         # Generous: on a shared 2-core machine SwiftShader can draw below one frame a second.
         page.set_default_timeout(240_000)

@@ -92,14 +92,14 @@ def test_network_input_grid_is_a_seeded_subset_in_the_same_frame() -> None:
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
     points, _ = sample_mesh_surface(sphere, n_points=20_000)
     full = voxelize_points(points)
-    sparse = network_input_grid(points, full.transform, max_points=2048, seed=3)
+    sparse = network_input_grid(points, full, max_points=2048, seed=3)
     assert sparse.transform is full.transform and len(sparse.point_index) == 2048
     assert not (sparse.occupancy & ~full.occupancy).any()  # a subset of the same voxels
     assert sparse.occupancy.sum() < 0.8 * full.occupancy.sum()  # and visibly sparser
-    again = network_input_grid(points, full.transform, max_points=2048, seed=3)
+    again = network_input_grid(points, full, max_points=2048, seed=3)
     assert np.array_equal(again.occupancy, sparse.occupancy)
     for keep_all in (0, len(points), 10 * len(points)):
-        grid = network_input_grid(points, full.transform, max_points=keep_all)
+        grid = network_input_grid(points, full, max_points=keep_all)
         assert np.array_equal(grid.occupancy, full.occupancy)
 
 

@@ -8,7 +8,10 @@ first message, so that every studio code path except the websocket runs unchange
 from __future__ import annotations
 
 import dataclasses
+import shutil
+import tempfile
 import time
+from typing import Any
 
 import numpy as np
 import viser
@@ -30,6 +33,23 @@ CHROMIUM_ARGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
+
+
+def launch_headless_chromium(playwright: Any, *, width: int, height: int) -> Any:
+    """A headless Debian ``chromium`` context with a fresh profile (never ``playwright install``).
+
+    Args:
+        playwright: The object ``sync_playwright()`` yields.
+        width: Viewport width in pixels.
+        height: Viewport height in pixels.
+    """
+    return playwright.chromium.launch_persistent_context(
+        tempfile.mkdtemp(prefix="chromium-profile-"),
+        executable_path=shutil.which("chromium"),
+        headless=True,
+        args=CHROMIUM_ARGS,
+        viewport={"width": width, "height": height},
+    )
 
 
 def front_camera() -> CameraView:
