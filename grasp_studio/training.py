@@ -9,6 +9,8 @@ meet on both sides of the split.
 Two additions to the paper, both switchable in :class:`TrainConfig`: the validated and saved
 weights are an exponential moving average of the trained ones (``ema_decay``; the raw weights
 swung by up to 0.08 validation IoU from one epoch to the next), and the ``shrink`` augmentation.
+Two more, off by default: a soft-Dice term beside the cross-entropy (``loss="bce+dice"``), and
+starting from a trained checkpoint's weights (``init_from``; its split must be this run's).
 
 Files written for ``out = checkpoints/NAME``:
 
@@ -26,17 +28,19 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import cast
+from typing import Literal, cast
 
 import numpy as np
 import torch
 from torch import nn
 from torch.optim.swa_utils import AveragedModel
 
-from grasp_studio.checkpoints import CheckpointInfo, save_checkpoint
+from grasp_studio.checkpoints import CheckpointError, CheckpointInfo, save_checkpoint
 from grasp_studio.dataset import GraspDataset, Split, augment, split_by_model
 from grasp_studio.networks import Architecture, GraspNet, build_network
 from grasp_studio.predict import resolve_device, use_bf16
+
+Loss = Literal["bce", "bce+dice"]
 
 LOG_FIELDS = ("epoch", "train_loss", "train_iou", "val_loss", "val_iou", "learning_rate", "seconds")
 
@@ -62,6 +66,12 @@ class TrainConfig:
         shrink: With the yaw, the shorter axes are scaled by factors from ``[1 - shrink, 1]``.
         ema_decay: Per-step decay of the weight average that is validated and saved, after a
             warm-up (see :func:`warmed_up_average`); 0: the trained weights, as in the paper.
+        loss: ``bce`` (the paper) or ``bce+dice``, which adds a per-object soft-Dice term.
+            Graspable voxels are about 0.3 % of the grid, so the mean cross-entropy barely
+            registers a part's boundary; the Dice term scores the overlap that IoU measures.
+        init_from: Checkpoint whose weights start the run (empty: random initialisation). Its
+            architecture, widths and split must match this run's, so no validation or test
+            model was ever trained on.
         copies_per_epoch: Augmented copies of each training model per epoch; 8 (each of the
             paper's symmetries once) reproduces the paper's epoch size.
         device: ``auto``, ``cpu`` or ``cuda``.
@@ -85,6 +95,8 @@ class TrainConfig:
     yaw_probability: float = 0.5
     shrink: float = 0.2
     ema_decay: float = 0.998
+    loss: Loss = "bce"
+    init_from: str = ""
     copies_per_epoch: int = 8
     device: str = "auto"
     precision: str = "auto"
@@ -123,6 +135,30 @@ def _batch_iou(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     intersection = (predicted & truth).flatten(1).sum(1).float()
     union = (predicted | truth).flatten(1).sum(1).float()
     return torch.where(union > 0, intersection / union.clamp(min=1), torch.ones_like(union))
+
+
+def soft_dice_loss(
+    logits: torch.Tensor, target: torch.Tensor, *, smooth: float = 1.0
+) -> torch.Tensor:
+    """Mean over the batch of ``1 - soft Dice`` per object.
+
+    ``smooth`` keeps an object without graspable voxels at loss ~0 when nothing is predicted.
+    """
+    probabilities = torch.sigmoid(logits).flatten(1)
+    truth = target.flatten(1)
+    overlap = (probabilities * truth).sum(1)
+    total = probabilities.sum(1) + truth.sum(1)
+    return (1.0 - (2.0 * overlap + smooth) / (total + smooth)).mean()
+
+
+def make_loss(name: Loss) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """The training loss of :attr:`TrainConfig.loss`, on float32 logits."""
+    bce = nn.BCEWithLogitsLoss()
+    if name == "bce":
+        return bce
+    if name == "bce+dice":
+        return lambda logits, target: bce(logits, target) + soft_dice_loss(logits, target)
+    raise ValueError(f"unknown loss {name!r}; choose bce or bce+dice")
 
 
 def warmed_up_average(decay: float) -> Callable[..., None]:
@@ -191,7 +227,10 @@ class Trainer:
             base_width=config.base_width,
             levels=config.levels,
             dropout=config.dropout,
-        ).to(self.device, memory_format=torch.channels_last_3d)
+        )
+        if config.init_from:
+            self._load_initial_weights(Path(config.init_from))
+        self.model.to(self.device, memory_format=torch.channels_last_3d)
         # The average starts as a copy; with use_buffers the batch-norm statistics follow too.
         self.average = (
             AveragedModel(
@@ -210,7 +249,7 @@ class Trainer:
             patience=config.patience,
             min_lr=config.min_learning_rate,
         )
-        self.loss_fn = nn.BCEWithLogitsLoss()
+        self.loss_fn = make_loss(config.loss)
         self.rng = np.random.default_rng(config.seed)
         self.epoch = 0
         self.best_val_iou = -1.0
@@ -221,6 +260,23 @@ class Trainer:
         self.val_occupancy, self.val_graspable = _fixed_validation_set(
             val, config.seed, config.yaw_probability, config.shrink
         )
+
+    def _load_initial_weights(self, path: Path) -> None:
+        """Start from a checkpoint's weights, refusing one trained on another split.
+
+        Raises:
+            CheckpointError: unreadable checkpoint, another network, or another split.
+        """
+        from grasp_studio.checkpoints import load_checkpoint
+
+        model, info = load_checkpoint(path)
+        ours = (self.config.architecture, self.config.base_width, self.config.levels)
+        theirs = (info.architecture, info.base_width, info.levels)
+        if theirs != ours:
+            raise CheckpointError(f"{path} holds a {theirs} network; this run trains {ours}")
+        if Split.from_dict(info.split).to_dict() != self.split.to_dict():
+            raise CheckpointError(f"{path} was trained on another split; its weights would leak")
+        self.model.load_state_dict(model.state_dict())
 
     @property
     def evaluated_model(self) -> GraspNet:

@@ -199,14 +199,17 @@ def test_run_grasp_ends_with_a_moving_replay(browser: tuple[object, ClientView])
     page.get_by_role("tab", name="Replay").click()
     page.get_by_role("button", name="Run grasp").click()
     wait_until(lambda: view.session.replay is not None, 120, "the trial")
-    positions = []
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and view.session.replay.playing:
+    # Sample the page until it shows the gripper moving: under load the page can lag behind
+    # the server, so stopping when the server's replay ends could miss every update.
+    positions: list[list[float]] = []
+    moved = 0.0
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and moved <= 0.02:
         position = page.evaluate(GRIPPER_POSITION)
         if position is not None:
             positions.append(position)
+            moved = float(np.ptp(np.array(positions), axis=0).max())
         time.sleep(0.2)
-    moved = np.ptp(np.array(positions), axis=0).max() if len(positions) > 1 else 0.0
     assert moved > 0.02, f"gripper moved {moved:.3f} m in the page"
     assert "Success" in view.gui.outcome.content or "Failure" in view.gui.outcome.content
 

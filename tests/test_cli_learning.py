@@ -72,6 +72,23 @@ def test_train_one_epoch_then_eval_json(tiny_dataset_zip: Path, tmp_path: Path) 
     assert read_checkpoint_info(checkpoint).epochs == 2
     assert len(out.with_name("tiny.log.csv").read_text().splitlines()) == 3
 
+    # Fine-tuning from the checkpoint with the Dice term; another network is refused.
+    common = ["--data", str(tiny_dataset_zip), "--epochs", "1", "--threads", "1"]
+    tuned = _run(
+        "train", "--arch", "unet", "--base-width", "4", "--out", str(tmp_path / "ft"),
+        "--init-from", str(checkpoint), "--loss", "bce+dice", "--learning-rate", "3e-4", *common,
+    )  # fmt: skip
+    assert tuned.returncode == 0, tuned.stderr
+    training = read_checkpoint_info(tmp_path / "ft.safetensors").training
+    assert training["loss"] == "bce+dice" and training["learning_rate"] == 3e-4
+    assert training["init_from"] == str(checkpoint)
+    refused = _run(
+        "train", "--arch", "resunet", "--base-width", "4", "--out", str(tmp_path / "other"),
+        "--init-from", str(checkpoint), *common,
+    )  # fmt: skip
+    assert refused.returncode == 2
+    assert "network" in refused.stderr and len(refused.stderr.strip().splitlines()) == 1
+
 
 def test_bad_input_is_one_line_and_exit_2(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]

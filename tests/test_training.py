@@ -1,4 +1,5 @@
-"""The training loop's additions to the paper's recipe: the weight average and its resume."""
+"""The training loop's additions to the paper's recipe: the weight average and its resume,
+the Dice term, and starting from a checkpoint."""
 
 from __future__ import annotations
 
@@ -7,9 +8,15 @@ from pathlib import Path
 import pytest
 import torch
 
-from grasp_studio.checkpoints import load_checkpoint
-from grasp_studio.dataset import load_dataset
-from grasp_studio.training import TrainConfig, Trainer, warmed_up_average
+from grasp_studio.checkpoints import CheckpointError, load_checkpoint
+from grasp_studio.dataset import load_dataset, split_by_model
+from grasp_studio.training import (
+    TrainConfig,
+    Trainer,
+    make_loss,
+    soft_dice_loss,
+    warmed_up_average,
+)
 
 
 def test_average_warms_up_then_holds_its_decay() -> None:
@@ -63,3 +70,48 @@ def test_resuming_an_averaged_run_without_the_average_is_refused(
     trainer = Trainer(data, _config(2), tmp_path / "plain")
     with pytest.raises(ValueError, match="no weight average"):
         trainer.resume()
+
+
+def test_soft_dice_matches_hand_computed_overlap() -> None:
+    target = torch.zeros(2, 1, 2, 2, 2)
+    target[0, 0, 0, 0, :] = 1  # two graspable voxels; the second object has none
+    logits = torch.full_like(target, -30.0)  # probability ~0 ...
+    logits[0, 0, 0, 0, 0] = 30.0  # ... except one voxel of the part, probability ~1
+    # Object 0: 1 - (2 * 1 + 1) / (1 + 2 + 1) = 0.25; object 1: 1 - 1 / 1 = 0.
+    assert soft_dice_loss(logits, target).item() == pytest.approx(0.125, abs=1e-6)
+    combined = make_loss("bce+dice")(logits, target)
+    bce = make_loss("bce")(logits, target)
+    assert combined.item() == pytest.approx(bce.item() + 0.125, abs=1e-5)
+    with pytest.raises(ValueError, match="unknown loss"):
+        make_loss("focal")  # type: ignore[arg-type]
+
+
+def test_a_run_can_start_from_a_checkpoint_of_its_own_split_only(
+    tiny_dataset_zip: Path, tmp_path: Path
+) -> None:
+    data = load_dataset(tiny_dataset_zip)
+    first = Trainer(data, _config(1), tmp_path / "first")
+    first.run()
+    saved = load_checkpoint(first.paths["checkpoint"])[0].state_dict()
+    tuned = Trainer(
+        data, _config(1, loss="bce+dice", init_from=str(first.paths["checkpoint"])), tmp_path / "ft"
+    )
+    started = tuned.model.state_dict()
+    assert all(torch.equal(started[k].cpu(), saved[k]) for k in saved)
+    tuned.run()  # the Dice term trains without trouble
+    assert load_checkpoint(tuned.paths["checkpoint"])[1].training["loss"] == "bce+dice"
+
+    other_split = split_by_model(data.categories, seed=1)
+    with pytest.raises(CheckpointError, match="another split"):
+        Trainer(
+            data,
+            _config(1, init_from=str(first.paths["checkpoint"])),
+            tmp_path / "leak",
+            split=other_split,
+        )
+    with pytest.raises(CheckpointError, match="network"):
+        Trainer(
+            data,
+            _config(1, base_width=8, init_from=str(first.paths["checkpoint"])),
+            tmp_path / "wide",
+        )

@@ -24,6 +24,7 @@ def train(
     out: Path = Path("checkpoints/resunet"),
     epochs: int = 12,
     batch_size: int = 16,
+    learning_rate: float = 1e-3,
     base_width: int = 16,
     seed: int = 0,
     device: str = "auto",
@@ -36,6 +37,8 @@ def train(
     shrink: float = 0.2,
     ema_decay: float = 0.998,
     dropout: float = 0.0,
+    loss: Literal["bce", "bce+dice"] = "bce",
+    init_from: Path | None = None,
 ) -> None:
     """Train a network with the paper's recipe (RMSprop, plateau decay, BCE, batch 16).
 
@@ -45,6 +48,7 @@ def train(
         out: Output stem: writes OUT.safetensors (best), OUT.log.csv and OUT.state.pt.
         epochs: Epochs to train (with --resume: the total to reach).
         batch_size: Samples per step (paper: 16).
+        learning_rate: Starting learning rate (paper: 1e-3).
         base_width: Channels of the first stage.
         seed: Split, augmentation and initialisation seed.
         device: auto, cpu or cuda.
@@ -58,6 +62,9 @@ def train(
         ema_decay: Per-step decay of the weight average that is validated and saved (0: the
             trained weights, as in the paper).
         dropout: Channel dropout after the bottleneck during training (0: none).
+        loss: bce (the paper) or bce+dice (adds a per-object soft-Dice term).
+        init_from: Start from this checkpoint's weights (same network and split) instead of
+            a random initialisation.
     """
     import numpy as np
     from tqdm import tqdm
@@ -81,6 +88,7 @@ def train(
         architecture=arch,
         epochs=epochs,
         batch_size=batch_size,
+        learning_rate=learning_rate,
         base_width=base_width,
         seed=seed,
         device=device,
@@ -89,10 +97,11 @@ def train(
         shrink=shrink,
         ema_decay=ema_decay,
         dropout=dropout,
+        loss=loss,
+        init_from="" if init_from is None else str(init_from),
         threads=threads,
         max_minutes=max_minutes,
     )
-    bar = tqdm(total=epochs, desc=f"train {arch}", unit="epoch", file=sys.stderr)
 
     def report(record) -> None:
         bar.n = record.epoch
@@ -104,7 +113,9 @@ def train(
         )
         bar.refresh()
 
+    # Built before the bar, so a refused set-up is one line on stderr.
     trainer = Trainer(dataset, config, out, progress=report)
+    bar = tqdm(total=epochs, desc=f"train {arch}", unit="epoch", file=sys.stderr)
     if resume:
         trainer.resume()
         bar.n = trainer.epoch
