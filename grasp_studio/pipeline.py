@@ -24,6 +24,45 @@ from grasp_studio.voxelize import (
     voxelize_points,
 )
 
+BEST_GUESS_FRACTION = 0.5
+# Below this the network has no opinion worth grasping on: keep "no graspable part".
+BEST_GUESS_FLOOR = 0.05
+
+
+def _require_unit_interval(name: str, value: float) -> None:
+    if not 0.0 <= value <= 1.0:
+        raise GraspStudioError(f"{name} must lie in [0, 1], got {value}")
+
+
+def select_graspable_voxels(
+    probabilities: np.ndarray,
+    occupancy: np.ndarray,
+    *,
+    threshold: float,
+    best_guess_fraction: float = BEST_GUESS_FRACTION,
+) -> tuple[np.ndarray, float]:
+    """Occupied voxels predicted graspable, and the probability cut that chose them.
+
+    Normally the cut is ``threshold``. When no occupied voxel reaches it but the network's
+    highest occupied probability is at least :data:`BEST_GUESS_FLOOR`, the cut becomes
+    ``best_guess_fraction`` times that highest probability: the network's best guess (a
+    grasp planned on it can still succeed; "no graspable part" cannot). 0 turns it off.
+
+    Raises:
+        GraspStudioError: a threshold or fraction outside [0, 1].
+    """
+    _require_unit_interval("threshold", threshold)
+    _require_unit_interval("best-guess fraction", best_guess_fraction)
+    occupied = np.asarray(occupancy, dtype=bool)
+    selected = (probabilities >= threshold) & occupied
+    if selected.any() or best_guess_fraction == 0.0 or not occupied.any():
+        return selected, threshold
+    highest = float(probabilities[occupied].max())
+    if highest < BEST_GUESS_FLOOR:
+        return selected, threshold
+    cut = best_guess_fraction * highest
+    return (probabilities >= cut) & occupied, cut
+
 
 @dataclass
 class PipelineResult:
@@ -38,9 +77,11 @@ class PipelineResult:
         network_probabilities: (32, 32, 32) the network's output on ``network_grid``.
         probabilities: (32, 32, 32) graspable probability per voxel of ``grid``: the
             network's, carried to voxels only the full cloud fills from their neighbours.
-        graspable_voxels: (32, 32, 32) bool: probability ≥ threshold and occupied.
+        graspable_voxels: (32, 32, 32) bool: occupied, probability ≥ ``cut``.
         graspable_point_mask: (n,) bool: points lying in a graspable voxel.
-        threshold: Probability threshold used.
+        threshold: Probability threshold asked for.
+        cut: Probability cut applied: ``threshold``, or lower for a best guess (see
+            :func:`select_graspable_voxels`).
         table_z: Table height given to the planner.
         architecture: Network that predicted.
         plan: The grasp plan, or None when planning failed.
@@ -59,6 +100,7 @@ class PipelineResult:
     graspable_voxels: np.ndarray
     graspable_point_mask: np.ndarray
     threshold: float
+    cut: float
     table_z: float
     architecture: str
     plan: GraspPlan | None
@@ -72,6 +114,11 @@ class PipelineResult:
         return None if self.plan is None else self.plan.grasp
 
     @property
+    def best_guess(self) -> bool:
+        """Whether no voxel reached the threshold and the network's best guess was used."""
+        return self.cut < self.threshold
+
+    @property
     def graspable_points(self) -> np.ndarray:
         """(g, 3) object points in graspable voxels."""
         return self.points[self.graspable_point_mask]
@@ -81,6 +128,8 @@ class PipelineResult:
         data: dict[str, Any] = {
             "architecture": self.architecture,
             "threshold": self.threshold,
+            "cut": self.cut,
+            "best_guess": self.best_guess,
             "table_z": self.table_z,
             "n_points": len(self.points),
             "n_occupied_voxels": int(self.grid.occupancy.sum()),
@@ -108,6 +157,7 @@ def run_pipeline(
     gripper: GripperSpec = FRANKA_LIKE,
     seed: int = 0,
     network_points: int = DATASET_POINTS,
+    best_guess_fraction: float = BEST_GUESS_FRACTION,
 ) -> PipelineResult:
     """Points → occupancy grid → graspable voxels → grasp plan.
 
@@ -124,15 +174,17 @@ def run_pipeline(
         seed: Planner (K-means) seed; also seeds the network's point subset.
         network_points: The network sees at most this many of the points (the density it was
             trained on); 0: all of them.
+        best_guess_fraction: When no voxel reaches ``threshold``, plan on those within this
+            fraction of the highest probability (see :func:`select_graspable_voxels`); 0: off.
 
     Returns:
         The result; a failed plan is reported in ``result.error``, not raised.
 
     Raises:
-        GraspStudioError: malformed points, or a threshold outside [0, 1].
+        GraspStudioError: malformed points, or a threshold or fraction outside [0, 1].
     """
-    if not 0.0 <= threshold <= 1.0:
-        raise GraspStudioError(f"threshold must lie in [0, 1], got {threshold}")
+    _require_unit_interval("threshold", threshold)
+    _require_unit_interval("best-guess fraction", best_guess_fraction)
     clocks = [(time.perf_counter(), time.process_time())]
     grid = voxelize_points(points)
     network_grid = network_input_grid(points, grid, max_points=network_points, seed=seed)
@@ -144,7 +196,12 @@ def run_pipeline(
         else spread_to_occupied(network_probabilities, network_grid.occupancy, grid.occupancy)
     )
     clocks.append((time.perf_counter(), time.process_time()))
-    graspable_voxels = (probabilities >= threshold) & grid.occupancy
+    graspable_voxels, cut = select_graspable_voxels(
+        probabilities,
+        grid.occupancy,
+        threshold=threshold,
+        best_guess_fraction=best_guess_fraction,
+    )
     point_mask = graspable_voxels.reshape(-1)[grid.point_index]
     object_points = np.asarray(points, dtype=np.float64)
     plan: GraspPlan | None = None
@@ -171,6 +228,7 @@ def run_pipeline(
         graspable_voxels=graspable_voxels,
         graspable_point_mask=point_mask,
         threshold=threshold,
+        cut=cut,
         table_z=float(table_z),
         architecture=predictor.architecture,
         plan=plan,

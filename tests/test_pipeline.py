@@ -12,7 +12,7 @@ import trimesh
 
 from grasp_studio.cli import main
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.pipeline import run_pipeline
+from grasp_studio.pipeline import BEST_GUESS_FLOOR, run_pipeline, select_graspable_voxels
 from grasp_studio.planner import GraspPlan
 from grasp_studio.voxelize import sample_mesh_surface, voxelize_points
 
@@ -29,12 +29,13 @@ class HandlePredictor:
     cut: float
     points: np.ndarray
     architecture: str = "test"
+    probability: float = 0.9
 
     def predict(self, occupancy: np.ndarray) -> np.ndarray:
         grid = voxelize_points(self.points)
         probabilities = np.zeros(occupancy.shape, dtype=np.float32)
         flat = probabilities.reshape(-1)
-        flat[grid.point_index[self.points[:, 0] > self.cut]] = 0.9
+        flat[grid.point_index[self.points[:, 0] > self.cut]] = self.probability
         return probabilities
 
 
@@ -90,6 +91,39 @@ def test_pipeline_reports_planning_failure_instead_of_raising(mug_points) -> Non
     assert result.plan is None and result.grasp is None
     assert result.error is not None and result.error.reason == "no_graspable"
     assert result.summary()["error"]["reason"] == "no_graspable"
+
+
+def test_best_guess_when_nothing_reaches_the_threshold() -> None:
+    occupancy = np.zeros((4, 4, 4), dtype=bool)
+    occupancy[0] = True
+    probabilities = np.zeros((4, 4, 4), dtype=np.float32)
+    probabilities[0, 0, :] = [0.3, 0.2, 0.1, 0.05]
+    probabilities[3, 3, 3] = 0.95  # empty voxel: never graspable, never the maximum
+    selected, cut = select_graspable_voxels(probabilities, occupancy, threshold=0.5)
+    assert cut == pytest.approx(0.15)  # half the highest occupied probability
+    assert np.argwhere(selected).tolist() == [[0, 0, 0], [0, 0, 1]]
+    probabilities[0, 0, 1] = 0.6  # one voxel reaches the threshold: no guessing
+    selected, cut = select_graspable_voxels(probabilities, occupancy, threshold=0.5)
+    assert cut == 0.5 and np.argwhere(selected).tolist() == [[0, 0, 1]]
+    faint = np.where(occupancy, BEST_GUESS_FLOOR / 2, 0.0)
+    assert not select_graspable_voxels(faint, occupancy, threshold=0.5)[0].any()
+    off = select_graspable_voxels(
+        probabilities * 0.5, occupancy, threshold=0.5, best_guess_fraction=0
+    )
+    assert not off[0].any() and off[1] == 0.5
+    with pytest.raises(GraspStudioError, match="fraction"):
+        select_graspable_voxels(probabilities, occupancy, threshold=0.5, best_guess_fraction=2)
+
+
+def test_pipeline_plans_on_a_best_guess_and_says_so(mug_points) -> None:
+    unsure = HandlePredictor(cut=0.05, points=mug_points, probability=0.3)
+    result = run_pipeline(mug_points, unsure, table_z=0.0, network_points=0)  # type: ignore[arg-type]
+    assert result.best_guess and result.cut == pytest.approx(0.15)
+    assert result.plan is not None and result.grasp.position[0] > 0.04  # still the handle
+    assert result.summary()["best_guess"] is True
+    strict = run_pipeline(mug_points, unsure, table_z=0.0, best_guess_fraction=0.0)  # type: ignore[arg-type]
+    assert strict.error is not None and strict.error.reason == "no_graspable"
+    assert not strict.best_guess
 
 
 def test_pipeline_rejects_bad_input(mug_points) -> None:

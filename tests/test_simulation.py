@@ -197,6 +197,16 @@ def test_failure_modes_from_constructed_cases() -> None:
     assert set(FAILURE_MODES) == {*cases, "collision_on_approach"}
 
 
+def test_an_unsure_network_still_gets_a_best_guess_grasp() -> None:
+    box = box_object(0.04)
+    unsure = run_trial(box, ConstantPredictor(0.2), seed=0, config=CENTRED)
+    assert unsure.best_guess and unsure.failure_mode != "no_graspable_part"
+    assert unsure.to_json()["best_guess"] is True
+    strict = dataclasses.replace(CENTRED, best_guess_fraction=0.0)
+    refused = run_trial(box, ConstantPredictor(0.2), seed=0, config=strict)
+    assert refused.failure_mode == "no_graspable_part" and not refused.best_guess
+
+
 def test_same_seed_same_trial(box_trial) -> None:
     again = run_trial(box_object(0.04), None, seed=0, config=CENTRED, grasp=top_grasp(0, 0, 0.05))
     np.testing.assert_array_equal(again.replay.object_poses, box_trial.replay.object_poses)
@@ -269,6 +279,7 @@ def test_trials_json_schema_on_two_objects(tmp_path: Path) -> None:
     assert all(set(row) == {"success", "total"} for row in summary["per_category"].values())
     assert sum(row["total"] for row in summary["per_category"].values()) == 2
     assert set(summary["failure_modes"]) == set(FAILURE_MODES)
+    assert set(summary["best_guess"]) == {"success", "total"}
     lines = (tmp_path / "out" / "trials.jsonl").read_text().splitlines()
     assert len(lines) == 2 and {json.loads(line)["object_name"] for line in lines} == {
         "small_box",

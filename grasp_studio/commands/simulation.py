@@ -98,7 +98,12 @@ def _dataset_objects(path: Path, *, size: float | None, per_category: int) -> li
 
 
 def _trial_config(
-    perception: str, density: float, noise: float, planner: str, collision: str
+    perception: str,
+    density: float,
+    noise: float,
+    planner: str,
+    collision: str,
+    best_guess_fraction: float = 0.5,
 ) -> TrialConfig:
     from grasp_studio.planner import PlannerConfig
     from grasp_studio.simulation import PhysicsConfig, TrialConfig
@@ -109,6 +114,7 @@ def _trial_config(
         noise=noise,
         planner=PlannerConfig(method=planner),  # type: ignore[arg-type]
         physics=PhysicsConfig(collision=collision),  # type: ignore[arg-type]
+        best_guess_fraction=best_guess_fraction,
     )
 
 
@@ -170,6 +176,7 @@ def trials(
     planner: Literal["paper", "improved"] = "improved",
     collision: Literal["voxels", "vhacd"] = "voxels",
     size: float | None = None,
+    best_guess_fraction: float = 0.5,
     workers: int = 1,
     backend: Literal["local", "ray"] = "local",
     ray_address: str | None = None,
@@ -194,6 +201,8 @@ def trials(
         planner: paper (the paper's procedure) or improved.
         collision: Object collision shapes: voxels (merged boxes) or vhacd.
         size: Longest side in metres for every object (default: the size rule).
+        best_guess_fraction: When no voxel reaches 0.5, plan on those within this fraction
+            of the highest probability (0: report "no graspable part" instead).
         workers: Parallel worker processes (or Ray actors).
         backend: local (process pool) or ray.
         ray_address: Address of a Ray cluster (default: a local Ray).
@@ -205,7 +214,7 @@ def trials(
     if n > 0:
         loaded = [loaded[j % len(loaded)] for j in range(n)]
         trials_per_object = 1
-    config = _trial_config(perception, density, noise, planner, collision)
+    config = _trial_config(perception, density, noise, planner, collision, best_guess_fraction)
     lines: list[str] = []
 
     def keep(result: TrialResult) -> None:

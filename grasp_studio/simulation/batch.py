@@ -64,6 +64,11 @@ class TrialsSummary:
         counts = Counter(r.failure_mode for r in self.results if r.failure_mode)
         return {mode: counts.get(mode, 0) for mode in FAILURE_MODES}
 
+    def best_guesses(self) -> dict[str, int]:
+        """``{"success": int, "total": int}`` of the trials planned on a best guess."""
+        guessed = [r for r in self.results if r.best_guess]
+        return {"success": sum(r.success for r in guessed), "total": len(guessed)}
+
     def median_timings(self) -> dict[str, float]:
         """Median milliseconds per trial of each timing key."""
         keys = self.results[0].timings if self.results else {}
@@ -75,6 +80,7 @@ class TrialsSummary:
             "success_rate": self.success_rate,
             "per_category": self.per_category(),
             "failure_modes": self.failure_modes(),
+            "best_guess": self.best_guesses(),
             "n_trials": self.n_trials,
             "median_timings_ms": self.median_timings(),
             "wall_s": self.wall_s,
@@ -90,6 +96,12 @@ class TrialsSummary:
         lines.append(f"{'all':<14}{self.success_rate:>13.3f}{total:>10d} / {self.n_trials:<5d}")
         modes = ", ".join(f"{m} {n}" for m, n in self.failure_modes().items() if n)
         lines.append(f"failures: {modes or 'none'}")
+        guesses = self.best_guesses()
+        if guesses["total"]:
+            lines.append(
+                f"planned on a best guess (no voxel at the threshold): {guesses['success']} / "
+                f"{guesses['total']} succeeded"
+            )
         return "\n".join(lines)
 
 

@@ -84,6 +84,8 @@ class TrialConfig:
             :mod:`grasp_studio.simulation.perception`.
         planner: Planner settings (``method="paper"`` or ``"improved"``).
         threshold: Probability above which a voxel is graspable.
+        best_guess_fraction: When no voxel reaches ``threshold``, plan on the network's best
+            guess (see :func:`grasp_studio.pipeline.select_graspable_voxels`); 0: off.
         lift_height: How far the gripper lifts the object (m).
         shake: Whether to shake after the lift.
         shake_moves: Number of seeded shake moves.
@@ -109,6 +111,7 @@ class TrialConfig:
     noise: float = 0.0
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     threshold: float = 0.5
+    best_guess_fraction: float = 0.5
     lift_height: float = 0.10
     shake: bool = True
     shake_moves: int = 4
@@ -160,6 +163,8 @@ class TrialResult:
         points: (N, 3) the perceived points (after density and noise) handed to the pipeline.
         message: One line on why it failed (empty on success).
         plan_summary: The planner's digest (``GraspPlan.summary()``), None without a plan.
+        best_guess: Whether the plan stood on the network's best guess (no voxel reached the
+            threshold).
     """
 
     object_name: str
@@ -175,6 +180,7 @@ class TrialResult:
     points: np.ndarray
     message: str = ""
     plan_summary: dict[str, Any] | None = None
+    best_guess: bool = False
 
     def to_json(self) -> dict[str, Any]:
         """JSON-friendly digest (no arrays but the grasp); one line of the trials log."""
@@ -187,6 +193,7 @@ class TrialResult:
             "message": self.message,
             "grasp": None if self.grasp is None else self.grasp.to_dict(),
             "plan": self.plan_summary,
+            "best_guess": self.best_guess,
             "placement": self.placement,
             "n_points": len(self.points),
             "timings": self.timings,
@@ -513,6 +520,7 @@ def run_trial(
                 predictor,
                 table_z=config.table_z,
                 threshold=config.threshold,
+                best_guess_fraction=config.best_guess_fraction,
                 planner=config.planner,
                 gripper=config.gripper,
                 seed=seed,
@@ -555,6 +563,7 @@ def run_trial(
         points=points,
         message=message,
         plan_summary=None if pipeline is None or pipeline.plan is None else pipeline.plan.summary(),
+        best_guess=pipeline is not None and pipeline.best_guess,
     )
 
 

@@ -954,6 +954,11 @@ class ClientView:
             g.histogram.image = draw.histogram_image(np.zeros(0), value_range=(0, 1))
         else:
             self._draw_plan(plan)
+        if result.best_guess:
+            g.plan_info.content += (
+                f"  \n**Best guess:** no voxel reached {result.threshold:.2f}; planned on "
+                f"probability ≥ {result.cut:.2f}"
+            )
         self.draw_replay_visibility()
 
     def _draw_plan(self, plan: Any) -> None:
