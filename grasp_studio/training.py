@@ -35,7 +35,12 @@ import torch
 from torch import nn
 from torch.optim.swa_utils import AveragedModel
 
-from grasp_studio.checkpoints import CheckpointError, CheckpointInfo, save_checkpoint
+from grasp_studio.checkpoints import (
+    CheckpointError,
+    CheckpointInfo,
+    load_checkpoint,
+    save_checkpoint,
+)
 from grasp_studio.dataset import GraspDataset, Split, augment, split_by_model
 from grasp_studio.networks import Architecture, GraspNet, build_network
 from grasp_studio.predict import resolve_device, use_bf16
@@ -262,20 +267,23 @@ class Trainer:
         )
 
     def _load_initial_weights(self, path: Path) -> None:
-        """Start from a checkpoint's weights, refusing one trained on another split.
+        """Start from a checkpoint's weights, refusing one trained on other data or split.
 
         Raises:
-            CheckpointError: unreadable checkpoint, another network, or another split.
+            CheckpointError: unreadable checkpoint, another network, other data or split.
         """
-        from grasp_studio.checkpoints import load_checkpoint
-
         model, info = load_checkpoint(path)
         ours = (self.config.architecture, self.config.base_width, self.config.levels)
         theirs = (info.architecture, info.base_width, info.levels)
         if theirs != ours:
             raise CheckpointError(f"{path} holds a {theirs} network; this run trains {ours}")
-        if Split.from_dict(info.split).to_dict() != self.split.to_dict():
-            raise CheckpointError(f"{path} was trained on another split; its weights would leak")
+        same_split = info.split is not None and (
+            Split.from_dict(info.split).to_dict() == self.split.to_dict()
+        )
+        if info.data_sha256 != self.data.sha256 or not same_split:
+            raise CheckpointError(
+                f"{path} was trained on other data or another split; its weights would leak"
+            )
         self.model.load_state_dict(model.state_dict())
 
     @property
@@ -466,7 +474,5 @@ class Trainer:
 
     def _refresh_best_metadata(self) -> None:
         """Rewrite the best checkpoint's metadata with the final epoch count and timings."""
-        from grasp_studio.checkpoints import load_checkpoint
-
         model, _ = load_checkpoint(self.paths["checkpoint"])
         save_checkpoint(self.paths["checkpoint"], model, self.checkpoint_info())
