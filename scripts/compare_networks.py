@@ -1,0 +1,107 @@
+"""Is one network's IoU really higher than another's? A paired, stratified bootstrap.
+
+The validation and test splits hold 6 guitars and 6 lamps each, and the IoU is averaged per
+category first, so one object moves the mean by up to 3 points. This script evaluates two
+checkpoints on the same split, then resamples the objects of each category with replacement
+(the same draw for both networks, so the comparison stays paired) and reports the
+category-mean IoU of each and their difference with 95 % intervals.
+
+Usage::
+
+    python scripts/compare_networks.py checkpoints/resunet.safetensors \\
+        checkpoints/unet.safetensors --split test --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from grasp_studio.checkpoints import read_checkpoint_info
+from grasp_studio.dataset import Split, load_dataset
+from grasp_studio.evaluation import evaluate, mean_over_categories
+from grasp_studio.predict import Predictor
+
+DEFAULT_DATA = Path("../shared/data/pc-3d-grasp-ds/pc-3d-grasp-ds-dev.zip")
+
+
+def paired_bootstrap(
+    first: np.ndarray,
+    second: np.ndarray,
+    categories: list[str],
+    *,
+    resamples: int,
+    seed: int,
+) -> np.ndarray:
+    """(resamples, 2) category-mean IoU of both networks on stratified resamples."""
+    rng = np.random.default_rng(seed)
+    names = np.asarray(categories)
+    groups = [np.flatnonzero(names == c) for c in sorted(set(categories))]
+    out = np.empty((resamples, 2))
+    for r in range(resamples):
+        picks = [rng.choice(g, size=len(g), replace=True) for g in groups]
+        out[r, 0] = np.mean([first[p].mean() for p in picks])
+        out[r, 1] = np.mean([second[p].mean() for p in picks])
+    return out
+
+
+def main() -> None:
+    """Evaluate both checkpoints, bootstrap, print a summary (or JSON)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("first", type=Path)
+    parser.add_argument("second", type=Path)
+    parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    parser.add_argument("--split", default="test", choices=("train", "val", "test"))
+    parser.add_argument("--resamples", type=int, default=10_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+
+    splits = [read_checkpoint_info(p).split for p in (args.first, args.second)]
+    if splits[0] != splits[1] or splits[0] is None:
+        raise SystemExit("error: the two checkpoints were not trained on the same split")
+    data = load_dataset(args.data)
+    subset = data.subset(Split.from_dict(splits[0]).indices(args.split))
+    per_object = [
+        evaluate(Predictor.from_checkpoint(p), subset).per_object for p in (args.first, args.second)
+    ]
+    categories = list(subset.categories)
+    samples = paired_bootstrap(*per_object, categories, resamples=args.resamples, seed=args.seed)
+    difference = samples[:, 0] - samples[:, 1]
+
+    def interval(values: np.ndarray) -> list[float]:
+        return [round(float(v), 4) for v in np.percentile(values, [2.5, 97.5])]
+
+    result = {
+        "split": args.split,
+        "n_models": len(subset),
+        "first": str(args.first),
+        "second": str(args.second),
+        "first_mean_iou": mean_over_categories(per_object[0], categories)[0],
+        "second_mean_iou": mean_over_categories(per_object[1], categories)[0],
+        "first_interval_95": interval(samples[:, 0]),
+        "second_interval_95": interval(samples[:, 1]),
+        "difference_interval_95": interval(difference),
+        "p_first_better": float((difference > 0).mean()),
+        "resamples": args.resamples,
+    }
+    if args.json:
+        print(json.dumps(result))
+        return
+    print(
+        f"{args.split} ({len(subset)} models): {args.first.name} {result['first_mean_iou']:.3f} "
+        f"{result['first_interval_95']}, {args.second.name} {result['second_mean_iou']:.3f} "
+        f"{result['second_interval_95']}\ndifference 95 % interval "
+        f"{result['difference_interval_95']}, share of resamples where the first is better "
+        f"{result['p_first_better']:.2f}"
+    )
+
+
+if __name__ == "__main__":
+    main()
