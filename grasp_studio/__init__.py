@@ -22,7 +22,7 @@ from grasp_studio.evaluation import EvaluationResult, evaluate
 from grasp_studio.grasp import FRANKA_LIKE, Grasp, GripperSpec
 from grasp_studio.networks import EncoderDecoder, ResUNet, UNet, build_network
 from grasp_studio.objects import GraspObject, generate_object, load_object
-from grasp_studio.pipeline import PipelineResult, run_pipeline
+from grasp_studio.pipeline import PipelineResult, run_pipeline, select_graspable_voxels
 from grasp_studio.planner import GraspPlan, PlannerConfig, PlanningError, plan_grasp
 from grasp_studio.predict import Predictor
 from grasp_studio.voxelize import GridTransform, VoxelGrid, VoxelizeError, voxelize_points
@@ -59,6 +59,7 @@ __all__ = [
     "load_object",
     "plan_grasp",
     "run_pipeline",
+    "select_graspable_voxels",
     "split_by_model",
     "voxelize_points",
 ]

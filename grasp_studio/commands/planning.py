@@ -38,7 +38,8 @@ def _print_result(result: PipelineResult) -> None:
     print(
         f"{result.architecture}: {len(result.points)} points, "
         f"{int(result.grid.occupancy.sum())} occupied voxels, "
-        f"{int(result.graspable_voxels.sum())} graspable (threshold {result.threshold})"
+        f"{int(result.graspable_voxels.sum())} graspable (threshold {result.threshold}"
+        + (f"; none reached it: best guess at {result.cut:.2f})" if result.best_guess else ")")
     )
     plan = result.plan
     assert plan is not None
