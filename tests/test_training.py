@@ -3,6 +3,7 @@ the Dice term, and starting from a checkpoint."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import pytest
@@ -101,6 +102,9 @@ def test_a_run_can_start_from_a_checkpoint_of_its_own_split_only(
     tuned.run()  # the Dice term trains without trouble
     assert load_checkpoint(tuned.paths["checkpoint"])[1].training["loss"] == "bce+dice"
 
+    other_data = dataclasses.replace(data, sha256="another dataset")
+    with pytest.raises(CheckpointError, match="other data"):
+        Trainer(other_data, _config(1, init_from=str(first.paths["checkpoint"])), tmp_path / "x")
     other_split = split_by_model(data.categories, seed=1)
     with pytest.raises(CheckpointError, match="another split"):
         Trainer(
