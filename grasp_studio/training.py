@@ -277,10 +277,7 @@ class Trainer:
         theirs = (info.architecture, info.base_width, info.levels)
         if theirs != ours:
             raise CheckpointError(f"{path} holds a {theirs} network; this run trains {ours}")
-        same_split = info.split is not None and (
-            Split.from_dict(info.split).to_dict() == self.split.to_dict()
-        )
-        if info.data_sha256 != self.data.sha256 or not same_split:
+        if info.data_sha256 != self.data.sha256 or info.split != self.split.to_dict():
             raise CheckpointError(
                 f"{path} was trained on other data or another split; its weights would leak"
             )

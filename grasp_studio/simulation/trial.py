@@ -38,6 +38,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.grasp import FRANKA_LIKE, Grasp, GripperSpec
+from grasp_studio.pipeline import BEST_GUESS_FRACTION, run_pipeline
 from grasp_studio.planner import PlannerConfig
 from grasp_studio.simulation.gripper import Gripper, GripperControl, in_contact
 from grasp_studio.simulation.perception import CameraRig, degrade_points, render_object_points
@@ -111,7 +112,7 @@ class TrialConfig:
     noise: float = 0.0
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     threshold: float = 0.5
-    best_guess_fraction: float = 0.5
+    best_guess_fraction: float = BEST_GUESS_FRACTION
     lift_height: float = 0.10
     shake: bool = True
     shake_moves: int = 4
@@ -513,8 +514,6 @@ def run_trial(
         if grasp is None and len(points) == 0:
             failure, message = "no_graspable_part", "the cameras saw no point of the object"
         elif grasp is None:
-            from grasp_studio.pipeline import run_pipeline
-
             pipeline = run_pipeline(
                 points,
                 predictor,
