@@ -16,7 +16,10 @@ The differences, as in the paper:
 * ``EncoderDecoder``: no connection from encoder to decoder;
 * ``UNet``: each encoder stage's output is concatenated to the decoder stage of the same size;
 * ``ResUNet``: the U-Net with every block made residual (two convs plus an identity / 1×1×1
-  projection shortcut, He et al.).
+  projection shortcut, He et al.);
+* ``ResUNetPreActivation`` (``resunet-pre``): the same with pre-activation units (batch norm
+  and ReLU before each conv, nothing after the sum: He et al.'s "identity mappings", the unit
+  of Zhang et al.'s deep residual U-Net). The paper does not say which unit it used.
 
 ``forward`` returns logits rather than probabilities: binary cross-entropy on logits is the
 numerically stable form, which matters under bf16 autocast.
@@ -29,8 +32,8 @@ from typing import Literal
 import torch
 from torch import nn
 
-Architecture = Literal["resunet", "unet", "encdec"]
-ARCHITECTURES: tuple[Architecture, ...] = ("resunet", "unet", "encdec")
+Architecture = Literal["resunet", "unet", "encdec", "resunet-pre"]
+ARCHITECTURES: tuple[Architecture, ...] = ("resunet", "unet", "encdec", "resunet-pre")
 DEFAULT_BASE_WIDTH = 16
 DEFAULT_LEVELS = 3
 PRIOR_LOGIT = -5.8  # logit of 0.003
@@ -79,6 +82,30 @@ class ResidualBlock(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.activation(self.body(x) + self.shortcut(x))
+
+
+class PreActivationResidualBlock(nn.Module):
+    """BN-ReLU-conv-BN-ReLU-conv plus a shortcut: the residual unit of He et al.'s identity
+    mappings, as used by Zhang et al.'s "deep residual U-Net"; nothing follows the sum."""
+
+    def __init__(self, in_channels: int, out_channels: int) -> None:
+        super().__init__()
+        self.body = nn.Sequential(
+            nn.BatchNorm3d(in_channels),
+            nn.ReLU(inplace=False),  # the input is also the shortcut's
+            nn.Conv3d(in_channels, out_channels, kernel_size=3, padding=1, bias=False),
+            nn.BatchNorm3d(out_channels),
+            nn.ReLU(inplace=True),
+            nn.Conv3d(out_channels, out_channels, kernel_size=3, padding=1, bias=False),
+        )
+        self.shortcut: nn.Module = (
+            nn.Identity()
+            if in_channels == out_channels
+            else nn.Conv3d(in_channels, out_channels, kernel_size=1, bias=False)
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body(x) + self.shortcut(x)
 
 
 class GraspNet(nn.Module):
@@ -170,16 +197,26 @@ class ResUNet(GraspNet):
     block = ResidualBlock
 
 
+class ResUNetPreActivation(GraspNet):
+    """The Res-U-Net with pre-activation residual units."""
+
+    architecture = "resunet-pre"
+    uses_skips = True
+    block = PreActivationResidualBlock
+
+
 NETWORKS: dict[Architecture, type[GraspNet]] = {
     "resunet": ResUNet,
     "unet": UNet,
     "encdec": EncoderDecoder,
+    "resunet-pre": ResUNetPreActivation,
 }
 
 ARCHITECTURE_NAMES: dict[Architecture, str] = {
     "resunet": "Res-U-Net",
     "unet": "U-Net",
     "encdec": "encoder-decoder",
+    "resunet-pre": "Res-U-Net (pre-activation)",
 }
 
 

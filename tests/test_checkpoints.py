@@ -80,6 +80,6 @@ def test_a_pickle_file_is_refused(tmp_path: Path) -> None:
 @pytest.mark.skipif(not RESUNET_CHECKPOINT.exists(), reason="no shipped checkpoint yet")
 def test_shipped_checkpoint_has_its_metadata() -> None:
     info = read_checkpoint_info(RESUNET_CHECKPOINT)
-    assert info.architecture == "resunet"
+    assert info.architecture in ("resunet", "resunet-pre")  # either residual unit
     assert info.data_sha256 and info.split is not None and info.epochs >= 1
     assert RESUNET_CHECKPOINT.stat().st_size < 10_000_000

@@ -7,7 +7,9 @@ import torch
 from grasp_studio.networks import (
     ARCHITECTURES,
     EncoderDecoder,
+    PreActivationResidualBlock,
     ResUNet,
+    ResUNetPreActivation,
     UNet,
     build_network,
     count_parameters,
@@ -15,7 +17,12 @@ from grasp_studio.networks import (
 from tests.conftest import make_rod_model
 
 # Parameter counts at the shipped width (16) and depth (3); the README quotes them.
-EXPECTED_PARAMETERS = {"resunet": 1_423_489, "unet": 1_401_265, "encdec": 1_256_113}
+EXPECTED_PARAMETERS = {
+    "resunet": 1_423_489,
+    "unet": 1_401_265,
+    "encdec": 1_256_113,
+    "resunet-pre": 1_422_755,
+}
 
 
 @pytest.mark.parametrize("architecture", ARCHITECTURES)
@@ -37,6 +44,21 @@ def test_skip_connections_are_what_distinguishes_them() -> None:
     ]
     unet_blocks = [m for m in UNet(base_width=4).modules() if type(m).__name__ == "ResidualBlock"]
     assert len(resunet_blocks) == 7 and not unet_blocks
+    assert ResUNetPreActivation.uses_skips
+    pre_activation_blocks = [
+        m
+        for m in ResUNetPreActivation(base_width=4).modules()
+        if type(m).__name__ == "PreActivationResidualBlock"
+    ]
+    assert len(pre_activation_blocks) == 7
+
+
+def test_pre_activation_unit_ends_with_the_sum() -> None:
+    # Nothing after the addition: a unit whose body is zeroed passes its input through.
+    identity = PreActivationResidualBlock(8, 8)
+    torch.nn.init.zeros_(identity.body[-1].weight)
+    x = torch.randn(1, 8, 4, 4, 4)
+    assert torch.equal(identity.eval()(x), x)
 
 
 def test_unknown_architecture_is_refused() -> None:
@@ -44,7 +66,7 @@ def test_unknown_architecture_is_refused() -> None:
         build_network("vgg")  # type: ignore[arg-type]
 
 
-@pytest.mark.parametrize("architecture", ["resunet", "unet"])
+@pytest.mark.parametrize("architecture", ["resunet", "resunet-pre", "unet"])
 def test_overfits_two_samples(architecture: str) -> None:
     torch.manual_seed(0)
     threads = torch.get_num_threads()
