@@ -19,7 +19,7 @@ DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "resu
 
 def train(
     *,
-    arch: Literal["resunet", "unet", "encdec", "resunet-pre"] = "resunet",
+    arch: Literal["resunet", "unet", "encdec", "resunet-pre"] = "resunet-pre",
     data: Path = DEFAULT_DATA,
     out: Path = Path("checkpoints/resunet"),
     epochs: int = 12,
@@ -43,8 +43,8 @@ def train(
     """Train a network with the paper's recipe (RMSprop, plateau decay, BCE, batch 16).
 
     Args:
-        arch: Network: resunet, unet, encdec, or resunet-pre (Res-U-Net with pre-activation
-            residual units).
+        arch: Network: resunet-pre (the shipped Res-U-Net, pre-activation residual units),
+            resunet (the original residual units), unet or encdec.
         data: The paper's dataset.zip (or a folder in its layout).
         out: Output stem: writes OUT.safetensors (best), OUT.log.csv and OUT.state.pt.
         epochs: Epochs to train (with --resume: the total to reach).
