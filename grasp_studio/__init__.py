@@ -20,7 +20,7 @@ from grasp_studio.dataset import DatasetError, GraspDataset, load_dataset, split
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.evaluation import EvaluationResult, evaluate
 from grasp_studio.grasp import FRANKA_LIKE, Grasp, GripperSpec
-from grasp_studio.networks import EncoderDecoder, ResUNet, UNet, build_network
+from grasp_studio.networks import EncoderDecoder, ResUNet, ResUNetPreActivation, UNet, build_network
 from grasp_studio.objects import GraspObject, generate_object, load_object
 from grasp_studio.pipeline import PipelineResult, run_pipeline, select_graspable_voxels
 from grasp_studio.planner import GraspPlan, PlannerConfig, PlanningError, plan_grasp
@@ -48,6 +48,7 @@ __all__ = [
     "PlanningError",
     "Predictor",
     "ResUNet",
+    "ResUNetPreActivation",
     "UNet",
     "VoxelGrid",
     "VoxelizeError",
