@@ -90,6 +90,8 @@ class PipelineResult:
             ``total_ms``.
         cpu_timings: The same stages in CPU time of this process (all its threads): on a
             shared, busy machine the wall clock also counts time spent waiting for a core.
+        prediction_cached: The predictor answered from its cache (the network did not run);
+            set by callers that put a cache in front of the network, such as the studio.
     """
 
     points: np.ndarray
@@ -107,6 +109,7 @@ class PipelineResult:
     error: PlanningError | None
     timings: dict[str, float] = field(default_factory=dict)
     cpu_timings: dict[str, float] = field(default_factory=dict)
+    prediction_cached: bool = False
 
     @property
     def grasp(self) -> Grasp | None:

@@ -152,6 +152,8 @@ def test_threshold_replans_from_the_cache(studio: Studio, view: ClientView) -> N
     assert view.wait_applied(view.session.generation)
     assert view.session.result.threshold == pytest.approx(0.3)
     assert predictor.misses == misses  # the same grid: the network did not run again
+    assert view.session.result.prediction_cached
+    assert "(cached)" in view.gui.timings.content
 
 
 def test_network_switch_updates_the_overlay(view: ClientView) -> None:

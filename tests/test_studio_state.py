@@ -325,8 +325,16 @@ def test_caching_predictor_runs_the_network_once_per_grid() -> None:
     grid = np.zeros((32, 32, 32), dtype=bool)
     grid[10:20, 10:20, 0:25] = True
     first = predictor.predict(grid)
+    assert not predictor.last_answer_cached()
     second = predictor.predict(grid.copy())
     assert second is first and predictor.misses == 1 and predictor.hits == 1
+    assert predictor.last_answer_cached()
+    # Another thread has asked nothing yet: this thread's hit is not reported to it.
+    seen_elsewhere: list[bool] = []
+    worker = threading.Thread(target=lambda: seen_elsewhere.append(predictor.last_answer_cached()))
+    worker.start()
+    worker.join()
+    assert seen_elsewhere == [False]
     assert first.shape == (32, 32, 32) and np.isfinite(first).all()
 
 

@@ -120,6 +120,7 @@ def train(
     if resume:
         trainer.resume()
         bar.n = trainer.epoch
+        bar.refresh()  # show where the run stands now, not only after the next epoch
     trainer.run()
     bar.close()
     checkpoint = trainer.paths["checkpoint"]

@@ -939,8 +939,7 @@ class ClientView:
                 opacity=PROBABILITY_OPACITY,
             )
         timings = result.timings
-        # Under a millisecond the network did not run: the grid was seen before.
-        cached = " (cached)" if timings["predict_ms"] < 1.0 else ""
+        cached = " (cached)" if result.prediction_cached else ""
         g.timings.content = (
             f"**Timing** · voxelize {timings['voxelize_ms']:.0f} ms · "
             f"predict {timings['predict_ms']:.0f} ms{cached} · plan {timings['plan_ms']:.0f} ms"

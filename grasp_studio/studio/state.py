@@ -57,6 +57,9 @@ class CachingPredictor:
         self.capacity = capacity
         self._cache: OrderedDict[bytes, np.ndarray] = OrderedDict()
         self._lock = threading.Lock()
+        # Per thread: each client's pipeline runs on its own worker, and one client's cache hit
+        # must not be reported to another.
+        self._last = threading.local()
         self.hits = 0
         self.misses = 0
 
@@ -71,14 +74,20 @@ class CachingPredictor:
             if key in self._cache:
                 self._cache.move_to_end(key)
                 self.hits += 1
+                self._last.cached = True
                 return self._cache[key]
         probabilities = self.predictor.predict(grid)
+        self._last.cached = False
         with self._lock:
             self.misses += 1
             self._cache[key] = probabilities
             while len(self._cache) > self.capacity:
                 self._cache.popitem(last=False)
         return probabilities
+
+    def last_answer_cached(self) -> bool:
+        """Whether this thread's latest :meth:`predict` came from the cache."""
+        return getattr(self._last, "cached", False)
 
     def clear(self) -> None:
         """Forget the cached answers (benchmarks measure the network, not the cache)."""
@@ -597,14 +606,16 @@ def compute_pipeline(request: PipelineRequest, registry: NetworkRegistry, table_
     from grasp_studio.planner import PlanningError, plan_grasp
 
     config = planner_config(request.clusters)
+    predictor = registry.get(request.network)
     result = run_pipeline(
         request.points,
-        registry.get(request.network),
+        predictor,
         table_z=table_z,
         threshold=request.threshold,
         planner=config,
         seed=request.seed,
     )
+    result = dataclasses.replace(result, prediction_cached=predictor.last_answer_cached())
     if request.plan_labels is None:
         return result
     tick = time.perf_counter()
