@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import io
 import zipfile
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -69,21 +70,32 @@ class GraspDataset:
         )
 
 
-def _read_members(path: Path) -> dict[str, bytes | Path]:
-    """Map file name → content (zip) or path (folder) for every .npy in the dataset."""
+def _dataset_members(path: Path) -> dict[str, Callable[[], bytes | Path]]:
+    """File name → reader of its content (zip bytes, or the path of a file on disk).
+
+    ``path`` is a zip, a folder, or one ``.npy`` of the layout (then the folder beside it is
+    read: its partner lives there). Contents are read only when asked for, so that loading
+    one category of a zip does not inflate the others.
+    """
     if not path.exists():
         raise DatasetError(f"{path}: no such file or folder")
+    if path.name.endswith((MODELS_SUFFIX, LABELS_SUFFIX)) and path.is_file():
+        path = path.parent
     if path.is_dir():
-        return {p.name: p for p in sorted(path.rglob("*.npy"))}
+        return {p.name: (lambda p=p: p) for p in sorted(path.rglob("*.npy"))}
     try:
         with zipfile.ZipFile(path) as archive:
-            return {
-                Path(name).name: archive.read(name)
-                for name in archive.namelist()
-                if name.endswith(".npy") and not name.startswith("__MACOSX")
-            }
+            names = [n for n in archive.namelist() if n.endswith(".npy") and "__MACOSX" not in n]
     except zipfile.BadZipFile as error:
-        raise DatasetError(f"{path}: not a zip file or a folder ({error})") from None
+        raise DatasetError(
+            f"{path}: not a zip file, a folder or a dataset .npy ({error})"
+        ) from None
+
+    def read(member: str) -> bytes:
+        with zipfile.ZipFile(path) as archive:
+            return archive.read(member)
+
+    return {Path(n).name: (lambda n=n: read(n)) for n in names}
 
 
 def load_grid_array(name: str, content: bytes | Path) -> np.ndarray:
@@ -105,38 +117,54 @@ def load_grid_array(name: str, content: bytes | Path) -> np.ndarray:
     return array.astype(bool)
 
 
-def load_dataset(path: str | Path) -> GraspDataset:
-    """Read the paper's dataset from a zip file or a folder.
+def read_dataset_categories(
+    path: str | Path, categories: Iterable[str] | None = None
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Occupancy and graspable grids of each category of a file set in the dataset layout.
 
     Args:
-        path: ``dataset.zip`` (or any zip holding the ``.npy`` pairs), or a folder.
+        path: ``dataset.zip`` (or any zip holding the ``.npy`` pairs), a folder, or one
+            ``{category}_point_cloud_models.npy`` (or its partner) beside its partner.
+        categories: Only these (default: every category found, sorted; for one ``.npy``
+            given as ``path``, its category).
+
+    Returns:
+        Category → (occupancy, graspable), bool arrays (N, 32, 32, 32).
 
     Raises:
-        DatasetError: missing partner file, wrong shape, non-binary values, or graspable voxels
-            outside the occupied ones; the message names the file.
+        DatasetError: missing partner file, unknown category, wrong shape, non-binary values,
+            or graspable voxels outside the occupied ones; the message names the file.
     """
     path = Path(path)
-    members = _read_members(path)
-    categories = sorted(
-        name[: -len(MODELS_SUFFIX)] for name in members if name.endswith(MODELS_SUFFIX)
-    )
-    label_categories = {
-        name[: -len(LABELS_SUFFIX)] for name in members if name.endswith(LABELS_SUFFIX)
-    }
-    for orphan in sorted(label_categories - set(categories)):
-        raise DatasetError(
-            f"{orphan}{LABELS_SUFFIX}: its partner {orphan}{MODELS_SUFFIX} is missing"
-        )
-    if not categories:
-        raise DatasetError(f"{path}: no *{MODELS_SUFFIX} files found")
-    occupancy_parts, label_parts, names = [], [], []
-    digest = hashlib.sha256()
-    for category in categories:
+    members = _dataset_members(path)
+    if categories is None and path.is_file():
+        for suffix in (MODELS_SUFFIX, LABELS_SUFFIX):
+            if path.name.endswith(suffix):  # one file of a pair: its category only
+                categories = [path.name[: -len(suffix)]]
+    found = sorted(name[: -len(MODELS_SUFFIX)] for name in members if name.endswith(MODELS_SUFFIX))
+    if categories is None:
+        labelled = {name[: -len(LABELS_SUFFIX)] for name in members if name.endswith(LABELS_SUFFIX)}
+        for orphan in sorted(labelled - set(found)):
+            raise DatasetError(
+                f"{orphan}{LABELS_SUFFIX}: its partner {orphan}{MODELS_SUFFIX} is missing"
+            )
+        if not found:
+            raise DatasetError(f"{path}: no *{MODELS_SUFFIX} files found")
+        wanted = found
+    else:
+        wanted = list(categories)
+        unknown = [c for c in wanted if c not in found]
+        if unknown:
+            raise DatasetError(
+                f"{path}: no category {unknown[0]!r} (found: {', '.join(found) or 'none'})"
+            )
+    grids = {}
+    for category in wanted:
         models_name, labels_name = category + MODELS_SUFFIX, category + LABELS_SUFFIX
         if labels_name not in members:
             raise DatasetError(f"{models_name}: its partner {labels_name} is missing")
-        occupancy = load_grid_array(models_name, members[models_name])
-        labels = load_grid_array(labels_name, members[labels_name])
+        occupancy = load_grid_array(models_name, members[models_name]())
+        labels = load_grid_array(labels_name, members[labels_name]())
         if len(occupancy) != len(labels):
             raise DatasetError(
                 f"{labels_name}: {len(labels)} models, but {models_name} has {len(occupancy)}"
@@ -148,16 +176,30 @@ def load_dataset(path: str | Path) -> GraspDataset:
                 f"{labels_name}: model {model} has {int(outside[model].sum())} graspable voxel(s) "
                 "outside the occupied ones"
             )
+        grids[category] = (occupancy, labels)
+    return grids
+
+
+def load_dataset(path: str | Path) -> GraspDataset:
+    """Read the paper's dataset, every category, as one :class:`GraspDataset`.
+
+    Args:
+        path: ``dataset.zip`` (or any zip holding the ``.npy`` pairs), a folder, or one
+            ``.npy`` of a pair (that category only).
+
+    Raises:
+        DatasetError: see :func:`read_dataset_categories`.
+    """
+    grids = read_dataset_categories(path)
+    digest = hashlib.sha256()
+    for category, (occupancy, labels) in grids.items():
         digest.update(category.encode())
         digest.update(np.packbits(occupancy).tobytes())
         digest.update(np.packbits(labels).tobytes())
-        occupancy_parts.append(occupancy)
-        label_parts.append(labels)
-        names.extend([category] * len(occupancy))
     return GraspDataset(
-        occupancy=np.concatenate(occupancy_parts),
-        graspable=np.concatenate(label_parts),
-        categories=tuple(names),
+        occupancy=np.concatenate([occupancy for occupancy, _ in grids.values()]),
+        graspable=np.concatenate([labels for _, labels in grids.values()]),
+        categories=tuple(c for c, (occupancy, _) in grids.items() for _ in range(len(occupancy))),
         source=str(path),
         sha256=digest.hexdigest(),
     )

@@ -50,8 +50,6 @@ import dataclasses
 import functools
 import json
 import math
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,6 +58,7 @@ from typing import Any, Literal
 import numpy as np
 
 from grasp_studio.errors import GraspStudioError
+from grasp_studio.files import atomic_write
 from grasp_studio.grasp import FRANKA_LIKE, Grasp, GripperSpec
 from grasp_studio.voxelize import check_points, grid_transform_for
 
@@ -370,17 +369,15 @@ class GraspPlan:
 
     def to_npz(self, path: str | Path) -> None:
         """Write the plan to ``path`` (.npz), atomically (temporary file, then rename)."""
-        path = Path(path)
         payload = dict(self._arrays())
         payload["meta_json"] = np.array(json.dumps(self._meta()))
-        descriptor, temporary = tempfile.mkstemp(dir=path.parent or ".", suffix=".npz.tmp")
-        try:
-            with os.fdopen(descriptor, "wb") as handle:
+
+        def write(temporary: Path) -> None:
+            # An open file: given a name, savez would append ".npz" to the temporary one.
+            with open(temporary, "wb") as handle:
                 np.savez_compressed(handle, **payload)
-            os.replace(temporary, path)
-        except BaseException:
-            Path(temporary).unlink(missing_ok=True)
-            raise
+
+        atomic_write(path, write)
 
     @classmethod
     def from_npz(cls, path: str | Path) -> GraspPlan:

@@ -19,6 +19,7 @@ import torch
 
 from grasp_studio.checkpoints import CheckpointInfo, save_checkpoint
 from grasp_studio.networks import build_network
+from grasp_studio.simulation import FAILURE_MODES
 from grasp_studio.studio.app import ClientView, Studio, StudioConfig
 from grasp_studio.studio.scene import NOT_GRASPABLE_COLOR
 from grasp_studio.studio.selection import CameraView, StrokeSelector
@@ -211,7 +212,18 @@ def test_run_grasp_ends_with_a_moving_replay(browser: tuple[object, ClientView])
             moved = float(np.ptp(np.array(positions), axis=0).max())
         time.sleep(0.2)
     assert moved > 0.02, f"gripper moved {moved:.3f} m in the page"
-    assert "Success" in view.gui.outcome.content or "Failure" in view.gui.outcome.content
+    with view.lock:  # show_trial writes the trial, its replay and the panel under the lock
+        trial, outcome = view.session.trial, view.gui.outcome.content
+    replay = trial.replay
+    assert len(replay) > 10 and replay.object_name == view.session.object.name
+    assert replay.outcome == {"success": trial.success, "failure_mode": trial.failure_mode}
+    if trial.success:
+        expected = "**Success** · "
+        assert np.ptp(replay.object_poses[:, 2]) > 0.05  # a held object was lifted (10 cm)
+    else:
+        assert trial.failure_mode in FAILURE_MODES
+        expected = f"**Failure** — {trial.failure_mode} · "
+    assert outcome.startswith(f"{expected}{len(replay)} frames"), outcome
 
 
 def test_readme_screenshot(browser: tuple[object, ClientView]) -> None:

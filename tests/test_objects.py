@@ -259,7 +259,8 @@ def test_open_and_self_intersecting_meshes_load(tmp_path: Path) -> None:
 
 
 def test_unsafe_names_are_refused(tmp_path: Path) -> None:
-    for name in ("../evil", "a/b", "..", ".hidden", "", "x\\y"):
+    # "mug\n": a regex anchored with "$" would accept the trailing newline.
+    for name in ("../evil", "a/b", "..", ".hidden", "", "x\\y", "mug\n", "mug\nx", "\nmug"):
         with pytest.raises(ObjectLoadError, match="not allowed"):
             check_name(name)
     assert check_name("mug-0003.v2") == "mug-0003.v2"

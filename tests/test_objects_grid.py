@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from grasp_studio.dataset import LABELS_SUFFIX, MODELS_SUFFIX
+from grasp_studio.dataset import LABELS_SUFFIX, MODELS_SUFFIX, DatasetError
 from grasp_studio.objects import (
     DEFAULT_SIZES,
     GraspObject,
@@ -94,11 +94,15 @@ def test_load_dataset_objects_from_a_npy_pair(tmp_path: Path) -> None:
     assert len(load_dataset_objects(tmp_path, indices=[1])) == 1
     with pytest.raises(ObjectLoadError, match="index 5 out of range"):
         load_dataset_objects(tmp_path, indices=[5])
-    with pytest.raises(ObjectLoadError, match="no category 'mug'"):
+    with pytest.raises(DatasetError, match="no category 'mug'"):
         load_dataset_objects(tmp_path, categories=["mug"])
-    (tmp_path / f"bar{LABELS_SUFFIX}").unlink()
-    with pytest.raises(ObjectLoadError, match="missing"):
+    np.save(tmp_path / f"baz{MODELS_SUFFIX}", np.stack([occupancy]).astype(float))
+    with pytest.raises(DatasetError, match="partner"):  # the folder: baz has no labels
         load_dataset_objects(tmp_path)
+    assert len(load_dataset_objects(tmp_path / f"bar{LABELS_SUFFIX}")) == 2  # bar alone
+    (tmp_path / f"bar{LABELS_SUFFIX}").unlink()
+    with pytest.raises(DatasetError, match="missing"):
+        load_dataset_objects(tmp_path / f"bar{MODELS_SUFFIX}")
 
 
 @pytest.fixture(scope="module")

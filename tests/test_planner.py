@@ -5,7 +5,9 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import os
 import pickle
+import stat
 
 import numpy as np
 import pytest
@@ -422,9 +424,14 @@ def test_json_and_npz_round_trip(mug, tmp_path) -> None:
     plan = plan_grasp(points[::4], points[::4][handle[::4]], table_z=0.0)
     _assert_same_plan(plan, GraspPlan.from_json(json.loads(json.dumps(plan.to_json()))))
     path = tmp_path / "plan.npz"
-    plan.to_npz(path)
+    previous = os.umask(0o022)
+    try:
+        plan.to_npz(path)
+    finally:
+        os.umask(previous)
     _assert_same_plan(plan, GraspPlan.from_npz(path))
     assert [p.name for p in tmp_path.iterdir()] == ["plan.npz"]  # no temporary left behind
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644  # umask permissions, not mkstemp's 0600
     json.dumps(plan.summary())
 
 

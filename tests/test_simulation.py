@@ -6,6 +6,9 @@ import contextlib
 import dataclasses
 import io
 import json
+import os
+import re
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +28,15 @@ from grasp_studio.simulation import (
     run_trial,
 )
 from grasp_studio.simulation.gripper import GripperControl
-from grasp_studio.simulation.scene import solid_voxels, voxel_collision_model
+from grasp_studio.simulation.scene import (
+    PhysicsConfig,
+    SceneError,
+    add_object,
+    mesh_hash,
+    solid_voxels,
+    vhacd_collision_model,
+    voxel_collision_model,
+)
 from grasp_studio.simulation.trial import object_placement
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -311,3 +322,117 @@ def test_ray_and_local_backends_agree(tmp_path: Path) -> None:
         if a.grasp is not None:
             np.testing.assert_allclose(a.grasp.position, b.grasp.position)
     assert local.to_json()["n_trials"] == 2
+
+
+# --- caches and files ---------------------------------------------------------------------
+
+
+class FakeVhacdClient:
+    """Stand-in for a BulletClient's ``vhacd``: writes ``output_text`` (empty: V-HACD failing)."""
+
+    def __init__(self, output_text: str) -> None:
+        self.output_text = output_text
+        self.sources: list[str] = []
+
+    def vhacd(self, source: str, output: str, log: str, **_: object) -> None:
+        assert Path(source).is_file()
+        self.sources.append(source)
+        Path(output).write_text(self.output_text)
+
+
+def test_vhacd_cache_uses_private_inputs_and_refuses_empty_output(tmp_path: Path) -> None:
+    mesh = box_object(0.04).mesh
+    folder = tmp_path / "vhacd"
+    with pytest.raises(SceneError, match="no convex pieces"):
+        vhacd_collision_model(mesh, FakeVhacdClient(""), cache_dir=tmp_path)  # type: ignore[arg-type]
+    assert list(folder.iterdir()) == []  # no empty cache entry, no leftovers
+    client = FakeVhacdClient(trimesh.exchange.obj.export_obj(mesh))
+    model = vhacd_collision_model(mesh, client, cache_dir=tmp_path)  # type: ignore[arg-type]
+    assert model.hull_file == folder / f"{mesh_hash(mesh)}.obj"
+    assert [p.name for p in folder.iterdir()] == [model.hull_file.name]
+    model.hull_file.unlink()
+    vhacd_collision_model(mesh, client, cache_dir=tmp_path)  # type: ignore[arg-type]
+    vhacd_collision_model(mesh, client, cache_dir=tmp_path)  # type: ignore[arg-type]  # cached
+    # One source file per call, never a path shared by concurrent processes.
+    assert len(client.sources) == len(set(client.sources)) == 2
+    assert [p.name for p in folder.iterdir()] == [model.hull_file.name]
+
+
+def test_box_urdf_cache_key_covers_the_geometry(tmp_path: Path) -> None:
+    import pybullet
+    from pybullet_utils.bullet_client import BulletClient
+
+    obj = box_object(0.04)
+    coarse = voxel_collision_model(obj.mesh, resolution=8, min_pitch=0.0)
+    # Same mesh, mass and box count, other boxes (as another resolution or min_pitch gives).
+    smaller = dataclasses.replace(coarse, box_half_extents=coarse.box_half_extents * 0.5)
+    client = BulletClient(pybullet.DIRECT)
+    try:
+        for model in (coarse, smaller, coarse):
+            add_object(
+                client,
+                obj.mesh,
+                model,
+                mass=0.1,
+                position=np.zeros(3),
+                yaw=0.0,
+                physics=PhysicsConfig(),
+                cache_dir=tmp_path,
+            )
+    finally:
+        client.disconnect()
+    urdfs = list((tmp_path / "collision").glob("*.urdf"))
+    assert len(urdfs) == 2  # one file per geometry, reused for the same geometry
+    written = sorted(re.findall(r"box size='([^']*)'", u.read_text()) for u in urdfs)
+    expected = sorted(
+        [" ".join(f"{2 * h:.6f}" for h in half) for half in model.box_half_extents]
+        for model in (coarse, smaller)
+    )
+    assert written == expected
+
+
+def test_a_corrupt_checkpoint_is_refused_before_any_worker_starts(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from grasp_studio.checkpoints import CheckpointError, CheckpointInfo, save_checkpoint
+    from grasp_studio.networks import build_network
+    from grasp_studio.simulation import batch
+
+    def no_pool(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a worker pool was started for a corrupt checkpoint")
+
+    monkeypatch.setattr(batch, "ProcessPoolExecutor", no_pool)
+    objects = [box_object(0.04)]
+    garbage = tmp_path / "garbage.safetensors"
+    garbage.write_bytes(b"\x00" * 100)
+    with pytest.raises(CheckpointError, match="garbage"):
+        batch.run_trials(objects, garbage, workers=2)
+    with pytest.raises(CheckpointError, match="garbage"):  # in this process, as before
+        batch.run_trials(objects, garbage, workers=1)
+    # A readable header with truncated weights passes the header check but not the load.
+    model = build_network("unet", base_width=4, levels=2)
+    good = save_checkpoint(tmp_path / "net.safetensors", model, CheckpointInfo("unet", 4, 2))
+    truncated = tmp_path / "truncated.safetensors"
+    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    with pytest.raises(CheckpointError, match="truncated"):
+        batch.run_trials(objects, truncated, workers=2)
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        batch.run_trials(objects, tmp_path / "absent.safetensors", workers=2)
+
+
+def test_sweep_plot_is_written_atomically_with_umask_permissions(tmp_path: Path) -> None:
+    from grasp_studio.commands.simulation import _plot_sweep
+
+    rows: dict[str, list[dict[str, object]]] = {
+        "density": [{"value": 1.0, "success_rate": 0.9}, {"value": 0.5, "success_rate": 0.8}],
+        "noise": [{"value": 0.0, "success_rate": 0.9}, {"value": 0.9, "success_rate": 0.7}],
+    }
+    path = tmp_path / "sweep.png"
+    previous = os.umask(0o022)
+    try:
+        _plot_sweep(rows, path)
+    finally:
+        os.umask(previous)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644  # not mkstemp's 0600
+    assert [p.name for p in tmp_path.iterdir()] == ["sweep.png"]

@@ -6,6 +6,7 @@ forward to (the real browser path is covered by tests/test_browser_studio.py).
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from types import SimpleNamespace
@@ -19,8 +20,10 @@ from viser._gui_handles import UploadedFile
 
 from grasp_studio.checkpoints import CheckpointInfo, save_checkpoint
 from grasp_studio.networks import build_network
-from grasp_studio.objects import generate_object
+from grasp_studio.objects import GraspObject, generate_object
 from grasp_studio.planner import GRIPPER_HITS_TABLE, START_BELOW_TABLE
+from grasp_studio.simulation import FAILURE_MODES, Replay
+from grasp_studio.studio import app
 from grasp_studio.studio.app import ClientView, Studio, StudioConfig
 from grasp_studio.studio.selection import project_points
 from grasp_studio.studio.state import NetworkRegistry
@@ -244,6 +247,7 @@ def test_upload_a_mesh(view: ClientView, tmp_path: Path) -> None:
     assert view.session.object.name == "my_knife"
     first = view.session.object_path
     assert first.parent == view.studio.uploads_dir
+    assert first.is_relative_to(view.studio.labels_dir)  # --labels-dir X: nothing outside X
     assert view.wait_applied(view.session.generation)
     upload(view, path.name, path.read_bytes())  # the same file: the same copy
     assert view.session.object_path == first
@@ -281,18 +285,79 @@ def test_run_grasp_replays_a_moving_gripper(view: ClientView) -> None:
     cursor = view.session.replay
     assert cursor is not None and cursor.n_frames > 10
     trial = view.session.trial
-    assert trial.success or trial.failure_mode
+    replay = trial.replay
+    assert cursor.replay is replay and replay.object_name == view.session.object.name
+    assert replay.outcome == {"success": trial.success, "failure_mode": trial.failure_mode}
+    # The panel states this trial's own outcome and length.
+    if trial.success:
+        expected = "**Success** · "
+    else:
+        assert trial.failure_mode in FAILURE_MODES
+        expected = f"**Failure** — {trial.failure_mode} · "
+    assert view.gui.outcome.content.startswith(f"{expected}{len(replay)} frames")
     with view.lock:
         cursor.playing = False  # hold the playback thread
     frame = view.replay_nodes["gripper"]["frame"]
-    visible = np.flatnonzero(np.isfinite(cursor.replay.gripper_poses).all(axis=1))
+    visible = np.flatnonzero(np.isfinite(replay.gripper_poses).all(axis=1))
     view.seek(visible[0])
     first = np.array(frame.position)
     view.seek(visible[-1])
     last = np.array(frame.position)
     assert np.linalg.norm(last - first) > 0.02
     assert view.gui.timeline.value == visible[-1]
+    # The replayed object follows the recorded poses; a held object was lifted.
+    held = view.replay_nodes["object"]
+    assert np.allclose(held.position, replay.object_poses[visible[-1], :3], atol=1e-6)
+    if trial.success:
+        assert np.ptp(replay.object_poses[:, 2]) > 0.05  # the lift is 10 cm
     assert view.session.trial_outcomes == [trial.success]
-    assert "Success" in view.gui.outcome.content or "Failure" in view.gui.outcome.content
     view.gui.plan_from.value = "Predicted voxels"
+    assert view.wait_applied(view.session.generation)
+
+
+def still_replay(obj: GraspObject, n: int = 20) -> Replay:
+    """A replay of ``n`` frames in which nothing moves."""
+    poses = np.tile([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], (n, 1))
+    return Replay(
+        times=np.linspace(0.0, 1.0, n),
+        gripper_poses=poses,
+        finger_openings=np.full(n, 0.08),
+        object_poses=poses.copy(),
+        object_name=obj.name,
+        object_source=obj.source,
+        table_z=0.0,
+    )
+
+
+def test_switching_objects_drops_a_running_trial(view: ClientView, monkeypatch) -> None:
+    """A trial of the previous object is neither replayed on the new one nor counted."""
+    started, release = threading.Event(), threading.Event()
+
+    def slow_trial(obj: GraspObject, predictor: object, **_: object) -> SimpleNamespace:
+        started.set()
+        assert release.wait(30)
+        return SimpleNamespace(
+            object_name=obj.name, success=True, failure_mode=None, replay=still_replay(obj)
+        )
+
+    monkeypatch.setattr(app, "run_grasp_trial", slow_trial)
+    first = view.session.object
+    with view.lock:
+        view.run_trials(1)
+    assert started.wait(30)
+    with view.lock:
+        view.select_entry(view.studio.catalogue[1])
+    assert view.session.object is not first
+    release.set()
+    assert view.trial_runner.wait_idle(30)
+    assert view.session.trial is None and view.session.replay is None
+    assert view.session.trial_outcomes == []
+    assert view.client.scene.get_handle_by_name("/replay/object") is None
+    assert not view.gui.run.disabled and not view.gui.trial_progress.visible
+    # A trial of the new object is replayed as usual.
+    with view.lock:
+        view.run_trials(1)
+    assert view.trial_runner.wait_idle(30)
+    assert view.session.trial.object_name == view.session.object.name
+    assert view.session.trial_outcomes == [True]
     assert view.wait_applied(view.session.generation)

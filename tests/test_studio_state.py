@@ -304,6 +304,40 @@ def test_latest_only_runner_reports_errors() -> None:
     assert isinstance(errors[0], ZeroDivisionError)
 
 
+def test_latest_only_runner_survives_a_failing_callback() -> None:
+    done: list[int] = []
+    errors: list[Exception] = []
+
+    def draw(result: int) -> None:
+        if result == 0:
+            raise RuntimeError("drawing failed")
+        done.append(result)
+
+    with ThreadPoolExecutor(max_workers=1) as executor:
+        runner = LatestOnlyRunner(executor)
+        runner.submit(lambda: 0, draw, errors.append)
+        assert runner.wait_idle(5)  # not stuck as busy
+        runner.submit(lambda: 1, draw, errors.append)
+        assert runner.wait_idle(5)
+    assert done == [1]  # the next submission ran
+    assert [str(error) for error in errors] == ["drawing failed"]  # reported, not lost
+
+
+def test_latest_only_runner_survives_a_failing_error_handler(capsys) -> None:
+    def report(error: Exception) -> None:
+        raise RuntimeError("reporting failed")
+
+    done: list[int] = []
+    with ThreadPoolExecutor(max_workers=1) as executor:
+        runner = LatestOnlyRunner(executor)
+        runner.submit(lambda: 1 / 0, done.append, report)
+        assert runner.wait_idle(5)
+        runner.submit(lambda: 2, done.append, report)
+        assert runner.wait_idle(5)
+    assert done == [2]
+    assert "reporting failed" in capsys.readouterr().err  # kept on the console
+
+
 def test_registry_lists_only_existing_checkpoints(tmp_path: Path) -> None:
     registry = NetworkRegistry.from_folder(tmp_path)
     assert registry.available() == []

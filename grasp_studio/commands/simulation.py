@@ -4,9 +4,7 @@ and its robustness figure (Fig. 9)."""
 from __future__ import annotations
 
 import json
-import os
 import sys
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Literal
@@ -14,7 +12,7 @@ from typing import TYPE_CHECKING, Annotated, Literal
 import tyro
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.files import atomic_write_text
+from grasp_studio.files import atomic_write, atomic_write_text
 
 if TYPE_CHECKING:
     from grasp_studio.objects import GraspObject
@@ -351,9 +349,8 @@ def _plot_sweep(rows: dict[str, list[dict[str, object]]], path: Path) -> None:
             axis.invert_xaxis()
     axes[0].set_ylabel("grasp success rate")
     figure.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(handle)
-    figure.savefig(temporary, dpi=120)
-    plt.close(figure)
-    os.replace(temporary, path)
+    try:
+        # The format is explicit: the temporary file's name does not end in .png.
+        atomic_write(path, lambda temporary: figure.savefig(temporary, dpi=120, format="png"))
+    finally:
+        plt.close(figure)

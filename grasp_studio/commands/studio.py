@@ -24,7 +24,7 @@ def app(
         objects: Folder of objects to offer (meshes, point clouds, label files).
         checkpoint: Res-U-Net checkpoint to use (default: CHECKPOINTS/resunet.safetensors).
         checkpoints: Folder with resunet / unet / encdec .safetensors (for the network menu).
-        labels_dir: Where labels of read-only objects and autosaves go
+        labels_dir: Where labels of read-only objects, autosaves, exports and uploads go
             (default: ~/.local/share/grasp_studio/labels).
         host: Interface to bind; 127.0.0.1 keeps the studio on this machine.
         port: TCP port (the next free one is taken if busy; 0: any free port).

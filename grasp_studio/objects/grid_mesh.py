@@ -7,7 +7,6 @@ show and the simulator can drop on its table.
 from __future__ import annotations
 
 import math
-import zipfile
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Literal
@@ -16,7 +15,7 @@ import numpy as np
 import trimesh
 from scipy import ndimage
 
-from grasp_studio.dataset import LABELS_SUFFIX, MODELS_SUFFIX, load_grid_array
+from grasp_studio.dataset import MODELS_SUFFIX, read_dataset_categories
 from grasp_studio.objects.records import (
     GraspObject,
     ObjectLoadError,
@@ -211,56 +210,6 @@ def grid_to_object(
     )
 
 
-def _dataset_members(path: Path) -> dict[str, tuple[Path, str | None]]:
-    """Category → (file, zip member or None) of every ``*_point_cloud_models.npy`` in ``path``."""
-    if not path.exists():
-        raise ObjectLoadError(f"{path}: no such file or folder")
-    found: dict[str, tuple[Path, str | None]] = {}
-    if path.is_dir():
-        for file in sorted(path.rglob(f"*{MODELS_SUFFIX}")):
-            found[file.name[: -len(MODELS_SUFFIX)]] = (file, None)
-    elif path.name.endswith((MODELS_SUFFIX, LABELS_SUFFIX)):
-        suffix = MODELS_SUFFIX if path.name.endswith(MODELS_SUFFIX) else LABELS_SUFFIX
-        category = path.name[: -len(suffix)]
-        found[category] = (path.with_name(category + MODELS_SUFFIX), None)
-    else:
-        try:
-            with zipfile.ZipFile(path) as archive:
-                for member in archive.namelist():
-                    name = Path(member).name
-                    if name.endswith(MODELS_SUFFIX) and not member.startswith("__MACOSX"):
-                        found[name[: -len(MODELS_SUFFIX)]] = (path, member)
-        except zipfile.BadZipFile:
-            raise ObjectLoadError(f"{path}: not a zip file, a folder or a dataset .npy") from None
-    if not found:
-        raise ObjectLoadError(f"{path}: no *{MODELS_SUFFIX} files found")
-    return found
-
-
-def _read_grids(file: Path, member: str | None, category: str) -> tuple[np.ndarray, np.ndarray]:
-    """Both grids of one category; the dataset loader's checks (shape, 0/1) apply."""
-    labels_name = category + LABELS_SUFFIX
-    if member is None:
-        partner = file.with_name(labels_name)
-        if not file.is_file() or not partner.is_file():
-            missing = file if not file.is_file() else partner
-            raise ObjectLoadError(f"{missing}: missing (dataset files come in pairs)")
-        occupancy = load_grid_array(file.name, file)
-        graspable = load_grid_array(labels_name, partner)
-    else:
-        with zipfile.ZipFile(file) as archive:
-            partner_member = member[: -len(MODELS_SUFFIX)] + LABELS_SUFFIX
-            if partner_member not in archive.namelist():
-                raise ObjectLoadError(f"{file}: {labels_name} is missing from the zip")
-            occupancy = load_grid_array(Path(member).name, archive.read(member))
-            graspable = load_grid_array(labels_name, archive.read(partner_member))
-    if occupancy.shape != graspable.shape:
-        raise ObjectLoadError(
-            f"{labels_name}: shape {graspable.shape} differs from models {occupancy.shape}"
-        )
-    return occupancy, graspable
-
-
 def load_dataset_objects(
     path: str | Path,
     *,
@@ -283,21 +232,13 @@ def load_dataset_objects(
         Objects named ``{category}-{index:04d}`` with source ``dataset:<file>:<index>``.
 
     Raises:
-        ObjectLoadError: missing files, unknown category, index out of range.
-        DatasetError: a file that is not a (N, 32, 32, 32) 0/1 array (also a GraspStudioError).
+        DatasetError: missing files, unknown category, malformed grids (see
+            :func:`~grasp_studio.dataset.read_dataset_categories`).
+        ObjectLoadError: an index out of range.
     """
     path = Path(path)
-    members = _dataset_members(path)
-    wanted = sorted(members) if categories is None else list(categories)
-    unknown = [c for c in wanted if c not in members]
-    if unknown:
-        raise ObjectLoadError(
-            f"{path}: no category {unknown[0]!r} (found: {', '.join(sorted(members))})"
-        )
     objects = []
-    for category in wanted:
-        file, member = members[category]
-        occupancy, graspable = _read_grids(file, member, category)
+    for category, (occupancy, graspable) in read_dataset_categories(path, categories).items():
         chosen = range(len(occupancy)) if indices is None else list(indices)
         for index in chosen:
             if not 0 <= index < len(occupancy):
@@ -305,7 +246,6 @@ def load_dataset_objects(
                     f"{category}{MODELS_SUFFIX}: index {index} out of range "
                     f"(0..{len(occupancy) - 1})"
                 )
-            label = member or file.name
             objects.append(
                 grid_to_object(
                     occupancy[index],
@@ -313,7 +253,7 @@ def load_dataset_objects(
                     category=category,
                     size=size,
                     name=f"{category}-{index:04d}",
-                    source=f"dataset:{Path(label).name}:{index}",
+                    source=f"dataset:{category}{MODELS_SUFFIX}:{index}",
                     method=method,
                 )
             )

@@ -43,7 +43,8 @@ DEFAULT_UNKNOWN_SIZE = 0.20
 
 LABEL_SUFFIX = ".labels.npz"
 
-_SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+# Used with fullmatch: an anchored "...$" would also accept a trailing newline ("mug\n").
+_SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 
 class ObjectLoadError(GraspStudioError):
@@ -57,7 +58,7 @@ def check_name(name: str, *, what: str = "name") -> str:
         ObjectLoadError: if ``name`` is empty, contains a path separator or ``..``, or uses
             characters other than letters, digits, ``_``, ``-`` and ``.``.
     """
-    if not isinstance(name, str) or not _SAFE_NAME.match(name) or ".." in name:
+    if not isinstance(name, str) or not _SAFE_NAME.fullmatch(name) or ".." in name:
         raise ObjectLoadError(
             f"{what} {name!r} is not allowed: use letters, digits, '_', '-', '.' (no '..' or '/')"
         )

@@ -188,14 +188,19 @@ def run_trials(
         The summary, results in trial order.
 
     Raises:
+        CheckpointError: the checkpoint is missing, corrupt or does not fit its network.
         GraspStudioError: no objects, bad counts, or Ray requested but not installed.
     """
     if not objects:
         raise GraspStudioError("no objects to run trials on")
     if trials_per_object < 1 or workers < 1:
         raise GraspStudioError("trials per object and workers must be at least 1")
-    if not Path(checkpoint_path).is_file():
-        raise GraspStudioError(f"{checkpoint_path}: no such checkpoint")
+    if backend == "ray" or workers > 1:
+        # Workers load the checkpoint in other processes, where a CheckpointError would surface
+        # as a BrokenProcessPool (or a Ray actor error): check it here, once, before spawning.
+        from grasp_studio.checkpoints import load_checkpoint
+
+        load_checkpoint(checkpoint_path)
     config = config or TrialConfig()
     specs = trial_seeds(len(objects), trials_per_object, seed)
     report = progress or (lambda _result: None)

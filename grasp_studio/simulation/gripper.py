@@ -6,8 +6,9 @@ the fingertips, +z approach, +y closing; the finger pads span ``z ∈ [-finger_d
 the palm lies behind them. So the planner's collision model and the physics agree.
 
 The palm is moved by a fixed constraint whose target pose is changed every step (``maxForce``
-bounds how hard it can push); the fingers are position-controlled with a force limit and a gear
-constraint keeps them centred (equal and opposite travel).
+bounds how hard it can push). The fingers hold an opening under position control
+(:meth:`Gripper.set_opening`) and close under velocity control with a force limit
+(:meth:`Gripper.close`); a gear constraint keeps them centred (equal and opposite travel).
 """
 
 from __future__ import annotations

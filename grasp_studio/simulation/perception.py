@@ -9,6 +9,9 @@ paper's Fig. 9 are applied afterwards by :func:`degrade_points`:
   (its point clouds are scaled to the 32³ grid before voxelization), so its σ = 0.3/0.6/0.9
   are most plausibly fractions of a voxel; this unit also makes one σ mean the same for a
   10 cm mug and a 40 cm guitar. ``--noise 0.3`` therefore reproduces the paper's first level.
+  The unit is 1/32 of the longest side, while the grid's voxel edge is 1/31 of it (the longest
+  side spans indices 0..31, :func:`grasp_studio.voxelize.grid_transform_for`): a noise voxel is
+  3 % smaller than a grid voxel. Kept so that the published sweep results stay reproducible.
 """
 
 from __future__ import annotations
@@ -53,7 +56,9 @@ class CameraRig:
 
 @dataclass(frozen=True)
 class CameraView:
-    """One rendered view (kept in the trial record so the studio can show the cameras).
+    """Where one camera of :func:`render_object_points` stood and what it contributed.
+
+    Returned to the caller only: trials use the points and keep no views.
 
     Attributes:
         eye: (3,) camera position.
@@ -126,7 +131,8 @@ def degrade_points(
     Args:
         points: (N, 3) world points.
         density: Fraction of points kept, in (0, 1].
-        noise: Gaussian σ in voxel units of the 32³ grid (0 for none).
+        noise: Gaussian σ in units of 1/32 of the points' longest side, about a voxel of the
+            32³ grid (module docstring; 0 for none).
         rng: Seeded generator.
     """
     return degrade_points_indexed(points, density=density, noise=noise, rng=rng)[0]
@@ -153,6 +159,7 @@ def degrade_points_indexed(
         source = np.sort(rng.choice(len(points), keep, replace=False))
     kept = points[source]
     if noise > 0.0 and len(kept):
+        # longest / resolution, not the grid's longest / (resolution - 1): module docstring.
         longest = float((kept.max(axis=0) - kept.min(axis=0)).max())
         kept = kept + rng.normal(0.0, noise * longest / resolution, size=kept.shape)
     return kept, source

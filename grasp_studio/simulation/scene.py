@@ -34,7 +34,7 @@ import trimesh
 from scipy import ndimage
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.files import atomic_write_text
+from grasp_studio.files import atomic_write, atomic_write_text
 
 if TYPE_CHECKING:
     from pybullet_utils.bullet_client import BulletClient
@@ -274,19 +274,37 @@ def default_cache_dir() -> Path:
 def vhacd_collision_model(
     mesh: trimesh.Trimesh, client: BulletClient, *, cache_dir: Path | None = None
 ) -> CollisionModel:
-    """V-HACD convex pieces of a mesh, cached by mesh hash (``<cache>/vhacd/<hash>.obj``)."""
+    """V-HACD convex pieces of a mesh, cached by mesh hash (``<cache>/vhacd/<hash>.obj``).
+
+    Raises:
+        SceneError: V-HACD wrote no pieces for the mesh.
+    """
     folder = (cache_dir or default_cache_dir()) / "vhacd"
     key = mesh_hash(mesh)
     hull_file = folder / f"{key}.obj"
     if not hull_file.exists():
-        source = folder / f".{key}.source.obj"
-        atomic_write_text(source, trimesh.exchange.obj.export_obj(mesh))
-        handle, temporary = tempfile.mkstemp(dir=folder, prefix=f".{key}.", suffix=".obj")
-        os.close(handle)
-        with quiet_stdout():
-            client.vhacd(str(source), temporary, str(folder / f".{key}.log"), resolution=200_000)
-        os.replace(temporary, hull_file)
-        source.unlink(missing_ok=True)
+        folder.mkdir(parents=True, exist_ok=True)
+        # Input and log in a folder of this call's own: processes filling the cache at once
+        # must not read, or delete, each other's half-written files.
+        with tempfile.TemporaryDirectory(dir=folder, prefix=f".{key}.") as scratch:
+            source = Path(scratch) / "source.obj"
+            source.write_text(trimesh.exchange.obj.export_obj(mesh), encoding="utf-8")
+
+            def decompose(output: Path) -> None:
+                with quiet_stdout():
+                    client.vhacd(
+                        str(source),
+                        str(output),
+                        str(Path(scratch) / "vhacd.log"),
+                        resolution=200_000,
+                    )
+                # V-HACD reports no failure: an empty output must not become the cache entry.
+                if not output.is_file() or output.stat().st_size == 0:
+                    raise SceneError(
+                        f"V-HACD wrote no convex pieces for mesh {key}: use voxels collision"
+                    )
+
+            atomic_write(hull_file, decompose)
     pieces = trimesh.load(hull_file, force="mesh", process=False)
     # Mass properties from the original solid where it is watertight, else from the hulls.
     solid = mesh if mesh.is_watertight else pieces
@@ -388,9 +406,13 @@ def add_object(
             atomic_write_text(
                 visual_file, trimesh.exchange.obj.export_obj(mesh, include_normals=False)
             )
-        urdf = folder / f"{key}-{len(collision.box_centres)}-{mass:.4f}.urdf"
+        # Keyed by the URDF's own text: any change of boxes, inertia or mass (another
+        # collision_resolution or min_pitch) gets a file of its own, never a stale one.
+        text = _box_urdf(collision, mass, visual_file)
+        digest = hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+        urdf = folder / f"{key}-{digest}.urdf"
         if not urdf.exists():
-            atomic_write_text(urdf, _box_urdf(collision, mass, visual_file))
+            atomic_write_text(urdf, text)
         # Maximal coordinates: a plain rigid body, much faster than a one-link multibody.
         body = client.loadURDF(
             str(urdf), base_position.tolist(), orientation, useMaximalCoordinates=True

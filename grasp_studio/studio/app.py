@@ -77,7 +77,8 @@ class StudioConfig:
         objects_dir: Folder of sample objects (meshes, point clouds, label files).
         checkpoint_dir: Folder with ``resunet/unet/encdec.safetensors``.
         checkpoint: Checkpoint used as the Res-U-Net (None: the one in ``checkpoint_dir``).
-        labels_dir: Labels of read-only objects and autosaves (None: the user data folder).
+        labels_dir: Labels of read-only objects, autosaves, exports and uploads (None: the
+            user data folder, ``~/.local/share/grasp_studio/labels``).
         host: Interface to bind (127.0.0.1 keeps the studio local).
         port: TCP port (0: any free port).
         point_count: Points sampled per mesh for painting.
@@ -122,7 +123,9 @@ class Studio:
             config.checkpoint_dir, primary=config.checkpoint
         )
         self.labels_dir = config.labels_dir or user_labels_dir()
-        self.uploads_dir = self.labels_dir.parent / "uploads"
+        # Inside the labels folder, as its autosave/ and export/: --labels-dir X keeps every
+        # file the studio writes under X.
+        self.uploads_dir = self.labels_dir / "uploads"
         self.catalogue = build_catalogue(config.objects_dir)
         self.executor = ThreadPoolExecutor(max_workers=2, thread_name_prefix="studio-worker")
         self._objects: dict[str, GraspObject] = {}
@@ -1105,19 +1108,23 @@ class ClientView:
             loading=True,
             with_close_button=False,
         )
-        self.session.trial_outcomes = []
+        # Switching objects (or a newer run) makes this run stale, as a newer request makes a
+        # pipeline result stale: its trials must not be replayed on, or counted for, another.
+        tag = self.session.begin_trials()
+        seed = self.session.seed
 
         def job() -> list[Any]:
             results = []
             for k in range(count):
 
                 def progress(fraction: float, k: int = k) -> None:
-                    g.trial_progress.value = 100.0 * (k + float(fraction)) / count
+                    if self.session.trials_current(tag):  # the bar belongs to the newest run
+                        g.trial_progress.value = 100.0 * (k + float(fraction)) / count
 
                 trial = run_grasp_trial(
                     obj,
                     self.studio.registry.get(network),
-                    seed=self.session.seed + k,
+                    seed=seed + k,
                     config=config,
                     grasp=grasp,
                     progress=progress,
@@ -1126,6 +1133,8 @@ class ClientView:
                 if self._closed.is_set():
                     break
                 with self.lock:
+                    if not self.session.trials_current(tag):
+                        break  # drop it, and spare the CPU the rest of a stale batch
                     self.session.trial_outcomes.append(bool(trial.success))
                     if k == 0:
                         self.show_trial(trial)
@@ -1136,12 +1145,16 @@ class ClientView:
             if self._closed.is_set():
                 return
             notification.remove()
-            g.run.disabled = g.run_batch.disabled = False
-            g.trial_progress.visible = False
+            if not self.trial_runner.pending:  # a queued newer run keeps the buttons disabled
+                g.run.disabled = g.run_batch.disabled = False
+                g.trial_progress.visible = False
 
         def failed(error: Exception) -> None:
             done([])
-            self._report(error, "Trial failed")
+            if self.session.trials_current(tag):
+                self._report(error, "Trial failed")
+            elif not isinstance(error, GraspStudioError):
+                traceback.print_exception(error)  # a bug, even in a stale run: keep it visible
 
         self.trial_runner.submit(job, done, failed)
 

@@ -18,6 +18,7 @@ import hashlib
 import tempfile
 import threading
 import time
+import traceback
 from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import Executor
@@ -152,8 +153,14 @@ class NetworkRegistry:
             return cached[1]
 
 
+# A queued job with its callbacks: (job, on_done, on_error).
+_QueuedJob = tuple[Callable[[], Any], Callable[[Any], None], Callable[[Exception], None]]
+
+
 class LatestOnlyRunner:
     """Runs jobs one at a time on an executor; of the jobs queued meanwhile only the newest runs.
+
+    A job or callback that raises never stops the runner: the next submission still runs.
 
     Args:
         executor: Where jobs run (a thread pool shared by the whole studio).
@@ -162,7 +169,7 @@ class LatestOnlyRunner:
     def __init__(self, executor: Executor) -> None:
         self._executor = executor
         self._lock = threading.Lock()
-        self._pending: tuple[Callable[[], Any], Callable[[Any], None], Callable[[Exception], None]]
+        self._pending: _QueuedJob
         self._has_pending = False
         self._running = False
         self._idle = threading.Event()
@@ -185,7 +192,11 @@ class LatestOnlyRunner:
         on_done: Callable[[Any], None],
         on_error: Callable[[Exception], None],
     ) -> None:
-        """Queue ``job``; ``on_done(result)`` or ``on_error(exception)`` runs on the worker."""
+        """Queue ``job``; ``on_done(result)`` or ``on_error(exception)`` runs on the worker.
+
+        An exception raised by ``on_done`` is handed to ``on_error`` too; one raised by
+        ``on_error`` is printed to the console.
+        """
         with self._lock:
             self._pending = (job, on_done, on_error)
             self._has_pending = True
@@ -195,25 +206,55 @@ class LatestOnlyRunner:
             self._running = True
         self._executor.submit(self._drain)
 
+    def _take(self) -> _QueuedJob | None:
+        """The queued job, or None after marking the runner idle (one step, under the lock)."""
+        with self._lock:
+            if not self._has_pending:
+                self._running = False
+                self._idle.set()
+                return None
+            self._has_pending = False
+            return self._pending
+
     def _drain(self) -> None:
-        while True:
+        try:
+            while (queued := self._take()) is not None:
+                _run_job(*queued)
+        except BaseException:
+            # Only what _run_job lets through (KeyboardInterrupt, SystemExit): leave the runner
+            # startable, or every later submit would only queue. The queued job is dropped.
+            # (Not a ``finally``: after _take returned None a new drain may already own it.)
             with self._lock:
-                if not self._has_pending:
-                    self._running = False
-                    self._idle.set()
-                    return
-                job, on_done, on_error = self._pending
-                self._has_pending = False
-            try:
-                result = job()
-            except Exception as error:  # reported to the user; the worker keeps serving
-                on_error(error)
-            else:
-                on_done(result)
+                self._running = self._has_pending = False
+                self._idle.set()
+            raise
 
     def wait_idle(self, timeout: float | None = None) -> bool:
         """Block until no job runs or waits; returns False on timeout."""
         return self._idle.wait(timeout)
+
+
+def _run_job(
+    job: Callable[[], Any], on_done: Callable[[Any], None], on_error: Callable[[Exception], None]
+) -> None:
+    """Run ``job`` and its callback; nothing an ``Exception`` raises gets past this."""
+    try:
+        result = job()
+    except Exception as error:  # reported to the user; the worker keeps serving
+        _report_error(on_error, error)
+        return
+    try:
+        on_done(result)
+    except Exception as error:  # drawing the result failed: as bad as the job failing
+        _report_error(on_error, error)
+
+
+def _report_error(on_error: Callable[[Exception], None], error: Exception) -> None:
+    try:
+        on_error(error)
+    except Exception as failure:  # nowhere left to report to but the console
+        traceback.print_exception(error)
+        traceback.print_exception(failure)
 
 
 @dataclass
@@ -401,6 +442,7 @@ class StudioSession:
         self.trial: Any = None
         self.replay: ReplayCursor | None = None
         self.trial_outcomes: list[bool] = []
+        self.trial_generation = 0
         self._autosaved_revision = 0
 
     # --- object and sampling -------------------------------------------------------------
@@ -420,7 +462,23 @@ class StudioSession:
             self.labels = LabelState(self.labels.labels)  # the loaded file is the starting point
         self.result, self.trial, self.replay = None, None, None
         self.trial_outcomes = []
+        self.trial_generation += 1  # a trial still running is of the previous object
         self.resample()
+
+    def begin_trials(self) -> int:
+        """Start a run of trials: forget the outcomes so far.
+
+        Returns:
+            The run's tag; its results belong to the session while :meth:`trials_current`
+            says so (a newer run or another object makes them stale).
+        """
+        self.trial_generation += 1
+        self.trial_outcomes = []
+        return self.trial_generation
+
+    def trials_current(self, tag: int) -> bool:
+        """Whether the run of trials tagged ``tag`` (see :meth:`begin_trials`) is still current."""
+        return tag == self.trial_generation
 
     def require_object(self) -> GraspObject:
         """The current object.

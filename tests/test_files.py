@@ -1,0 +1,87 @@
+from __future__ import annotations
+
+import os
+import stat
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from grasp_studio.files import atomic_write, atomic_write_bytes, atomic_write_text
+
+
+@pytest.fixture
+def umask() -> Iterator[int]:
+    """A known umask for the test, restored afterwards."""
+    previous = os.umask(0o027)
+    yield 0o027
+    os.umask(previous)
+
+
+def _mode(path: Path) -> int:
+    return stat.S_IMODE(path.stat().st_mode)
+
+
+def test_files_get_umask_permissions_not_mkstemps_0600(tmp_path: Path, umask: int) -> None:
+    expected = 0o666 & ~umask
+
+    def recreate_private(temporary: Path) -> None:
+        # A writer that replaces the file with a 0600 one of its own (as mkstemp would).
+        temporary.unlink()
+        descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        os.write(descriptor, b"data")
+        os.close(descriptor)
+
+    assert _mode(atomic_write(tmp_path / "callback.bin", recreate_private)) == expected
+    assert _mode(atomic_write_bytes(tmp_path / "bytes.bin", b"x")) == expected
+    assert _mode(atomic_write_text(tmp_path / "sub" / "text.txt", "é")) == expected
+    assert (tmp_path / "sub" / "text.txt").read_text(encoding="utf-8") == "é"
+
+
+def test_a_failing_writer_leaves_no_temporary_and_the_old_file(tmp_path: Path) -> None:
+    target = atomic_write_text(tmp_path / "plan.json", "old")
+
+    def half_then_fail(temporary: Path) -> None:
+        temporary.write_text("half")
+        raise RuntimeError("disk full")
+
+    def interrupted(temporary: Path) -> None:
+        raise KeyboardInterrupt  # BaseException too: Ctrl-C mid-write
+
+    with pytest.raises(RuntimeError, match="disk full"):
+        atomic_write(target, half_then_fail)
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write(target, interrupted)
+    assert [p.name for p in tmp_path.iterdir()] == ["plan.json"]
+    assert target.read_text() == "old"
+
+
+def test_the_file_is_replaced_atomically(tmp_path: Path) -> None:
+    target = atomic_write_bytes(tmp_path / "data.bin", b"old")
+    reader = open(target, "rb")  # noqa: SIM115 - kept open across the replacement
+    seen: dict[str, object] = {}
+
+    def write(temporary: Path) -> None:
+        # Mid-write: the target still holds the old content; the temporary lies beside it.
+        seen["during"] = target.read_bytes()
+        seen["temporary"] = temporary
+        temporary.write_bytes(b"new")
+
+    try:
+        assert atomic_write(str(target), write) == target
+        assert reader.read() == b"old"  # a reader of the old file is not disturbed
+    finally:
+        reader.close()
+    temporary = seen["temporary"]
+    assert isinstance(temporary, Path)
+    assert temporary.parent == tmp_path and temporary.name.startswith(".data.bin.")
+    assert temporary.name.endswith(".tmp")
+    assert seen["during"] == b"old" and target.read_bytes() == b"new"
+    assert [p.name for p in tmp_path.iterdir()] == ["data.bin"]
+
+
+def test_temporary_names_are_unique_per_call(tmp_path: Path) -> None:
+    names: list[str] = []
+    for _ in range(3):
+        atomic_write(tmp_path / "x", lambda temporary: names.append(temporary.name))
+    assert len(set(names)) == 3
