@@ -16,8 +16,10 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
+from grasp_studio.dataset import GraspDataset, Split
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.networks import ARCHITECTURES, Architecture, GraspNet, build_network
+from grasp_studio.files import atomic_write
+from grasp_studio.networks import ARCHITECTURES, MAX_LEVELS, Architecture, GraspNet, build_network
 
 METADATA_KEY = "grasp_studio"
 FORMAT_VERSION = 1
@@ -27,12 +29,19 @@ class CheckpointError(GraspStudioError):
     """A checkpoint file is missing, corrupt, truncated or does not match its network."""
 
 
+def first_line(error: BaseException) -> str:
+    """The first line of an error's message (its type name if it has none), for a one-line
+    :class:`CheckpointError` built from a library's multi-line one."""
+    return (str(error).strip().splitlines() or [type(error).__name__])[0]
+
+
 @dataclass
 class CheckpointInfo:
     """What a checkpoint says about itself.
 
     Attributes:
-        architecture: ``resunet``, ``unet`` or ``encdec``.
+        architecture: ``resunet-pre`` (the shipped Res-U-Net), ``resunet``, ``unet`` or
+            ``encdec``.
         base_width: Channels of the first stage.
         levels: Number of down-sampling stages.
         split: The model split (see :class:`grasp_studio.dataset.Split`), or None.
@@ -62,24 +71,60 @@ class CheckpointInfo:
 
     @classmethod
     def from_json(cls, text: str) -> CheckpointInfo:
-        """Parse the JSON stored in the file header."""
+        """Parse the JSON stored in the file header.
+
+        Raises:
+            ValueError: not a JSON object, a field of the wrong type, or values no network
+                of this package has (unknown architecture, widths or levels out of range).
+            TypeError: a required field is missing.
+        """
         data = json.loads(text)
+        if not isinstance(data, dict):
+            raise ValueError(f"expected a JSON object, got {type(data).__name__}")
         known = {name for name in cls.__dataclass_fields__}
-        info = cls(**{k: v for k, v in data.items() if k in known})
+        fields = {k: v for k, v in data.items() if k in known}
+        for name, value in fields.items():
+            # bool is an int to Python, but `"levels": true` is damage, not a depth.
+            if isinstance(value, bool) or not isinstance(value, _FIELD_TYPES[name]):
+                raise ValueError(f"{name} is {type(value).__name__} {value!r}")
+        info = cls(**fields)
         if info.architecture not in ARCHITECTURES:
             raise ValueError(f"unknown architecture {info.architecture!r}")
+        if info.base_width < 1 or not 1 <= info.levels <= MAX_LEVELS:
+            raise ValueError(
+                f"base_width {info.base_width} and levels {info.levels} must be >= 1 "
+                f"and levels <= {MAX_LEVELS}"
+            )
+        if info.split is not None:
+            try:
+                Split.from_dict(info.split)
+            except (KeyError, TypeError, ValueError) as error:
+                raise ValueError(f"damaged split ({error!r})") from None
         return info
 
 
+# JSON types of the fields, checked on reading: a hand-edited or damaged header must fail
+# here with the file's name, not later inside build_network or an evaluation.
+_FIELD_TYPES: dict[str, tuple[type, ...]] = {
+    "architecture": (str,),
+    "base_width": (int,),
+    "levels": (int,),
+    "split": (dict, type(None)),
+    "data_sha256": (str,),
+    "data_source": (str,),
+    "epochs": (int,),
+    "best_epoch": (int,),
+    "metrics": (dict,),
+    "training": (dict,),
+    "format_version": (int,),
+}
+
+
 def save_checkpoint(path: str | Path, model: GraspNet, info: CheckpointInfo) -> Path:
-    """Write weights and metadata atomically (temporary file, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write weights and metadata atomically (see :func:`grasp_studio.files.atomic_write`)."""
     tensors = {name: t.detach().to("cpu").contiguous() for name, t in model.state_dict().items()}
-    temporary = path.with_name(path.name + ".tmp")
-    save_file(tensors, str(temporary), metadata={METADATA_KEY: info.to_json()})
-    temporary.replace(path)
-    return path
+    metadata = {METADATA_KEY: info.to_json()}
+    return atomic_write(path, lambda temporary: save_file(tensors, str(temporary), metadata))
 
 
 def read_checkpoint_info(path: str | Path) -> CheckpointInfo:
@@ -119,14 +164,37 @@ def load_checkpoint(
         tensors = load_file(str(path), device="cpu")
     except (SafetensorError, OSError, ValueError) as error:
         raise CheckpointError(f"{path}: corrupt or truncated weights ({error})") from None
-    model = build_network(info.architecture, base_width=info.base_width, levels=info.levels)
     try:
+        model = build_network(info.architecture, base_width=info.base_width, levels=info.levels)
         model.load_state_dict(tensors, strict=True)
-    except RuntimeError as error:
-        first_line = str(error).strip().splitlines()[0]
+    except (RuntimeError, ValueError, TypeError) as error:
         raise CheckpointError(
             f"{path}: weights do not match a {info.architecture} network of width "
-            f"{info.base_width} ({first_line})"
+            f"{info.base_width} and {info.levels} levels ({first_line(error)})"
         ) from None
     model.to(device).eval()
     return model, info
+
+
+def recorded_split(path: str | Path, info: CheckpointInfo, data: GraspDataset) -> Split:
+    """The train/val/test split a checkpoint records, provided ``data`` is what it was trained on.
+
+    Its indices pick models of the training data; on any other data they would pick other
+    models, and a "test" IoU could include models the network was trained on.
+
+    Args:
+        path: The checkpoint (named in the messages).
+        info: Its metadata.
+        data: The data to take the split of.
+
+    Raises:
+        CheckpointError: no split recorded, or ``data`` has another hash.
+    """
+    if info.split is None:
+        raise CheckpointError(f"{path}: no split recorded")
+    if info.data_sha256 != data.sha256:
+        raise CheckpointError(
+            f"{data.source} is not the data {path} was trained on (hash differs); "
+            "its train/val/test split does not apply"
+        )
+    return Split.from_dict(info.split)

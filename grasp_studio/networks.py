@@ -32,10 +32,15 @@ from typing import Literal
 import torch
 from torch import nn
 
+from grasp_studio.errors import GraspStudioError
+from grasp_studio.voxelize import GRID_RESOLUTION
+
 Architecture = Literal["resunet", "unet", "encdec", "resunet-pre"]
 ARCHITECTURES: tuple[Architecture, ...] = ("resunet", "unet", "encdec", "resunet-pre")
 DEFAULT_BASE_WIDTH = 16
 DEFAULT_LEVELS = 3
+# Each level halves the grid: the training grid (32³) admits five, down to 1³.
+MAX_LEVELS = GRID_RESOLUTION.bit_length() - 1
 PRIOR_LOGIT = -5.8  # logit of 0.003
 
 
@@ -124,9 +129,9 @@ class GraspNet(nn.Module):
     ):
         super().__init__()
         if base_width < 1 or levels < 1:
-            raise ValueError("base_width and levels must be positive")
+            raise GraspStudioError("base_width and levels must be positive")
         if not 0.0 <= dropout < 1.0:
-            raise ValueError(f"dropout must be in [0, 1), got {dropout}")
+            raise GraspStudioError(f"dropout must be in [0, 1), got {dropout}")
         self.base_width = base_width
         self.levels = levels
         widths = [base_width * 2**i for i in range(levels + 1)]
@@ -227,13 +232,16 @@ def build_network(
     levels: int = DEFAULT_LEVELS,
     dropout: float = 0.0,
 ) -> GraspNet:
-    """Construct one of the three networks by name (``dropout``: after the bottleneck).
+    """Construct one of the networks by name (``dropout``: after the bottleneck).
 
     Raises:
-        ValueError: for an unknown architecture name.
+        GraspStudioError: for an unknown architecture name, non-positive widths or levels, or a
+            dropout outside [0, 1).
     """
     if architecture not in NETWORKS:
-        raise ValueError(f"unknown architecture {architecture!r}; choose one of {ARCHITECTURES}")
+        raise GraspStudioError(
+            f"unknown architecture {architecture!r}; choose one of {ARCHITECTURES}"
+        )
     return NETWORKS[architecture](base_width=base_width, levels=levels, dropout=dropout)
 
 

@@ -17,9 +17,13 @@ import torch
 from grasp_studio.checkpoints import CheckpointInfo, load_checkpoint
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.networks import GraspNet
+from grasp_studio.voxelize import GRID_RESOLUTION
 
 Precision = Literal["auto", "fp32", "bf16"]
 DEFAULT_THRESHOLD = 0.5
+# The networks were trained on the dataset's grids: another size either breaks the skip
+# connections or runs the network on input it never saw.
+GRID_SHAPE = (GRID_RESOLUTION,) * 3
 
 
 def cpu_has_fast_bf16() -> bool:
@@ -81,11 +85,17 @@ class Predictor:
 
     @torch.inference_mode()
     def predict_batch(self, occupancy: np.ndarray) -> np.ndarray:
-        """Probabilities (B, R, R, R) float32 for occupancy grids (B, R, R, R)."""
+        """Probabilities (B, R, R, R) float32 for occupancy grids (B, R, R, R), R = 32.
+
+        Raises:
+            GraspStudioError: if ``occupancy`` is not a batch of grids of the training
+                resolution (:data:`grasp_studio.voxelize.GRID_RESOLUTION`).
+        """
         grids = np.asarray(occupancy)
-        if grids.ndim != 4 or len(set(grids.shape[1:])) != 1:
+        if grids.ndim != 4 or grids.shape[1:] != GRID_SHAPE:
             raise GraspStudioError(
-                f"occupancy batch must have shape (B, R, R, R), got {grids.shape}"
+                f"occupancy batch must have shape (B, {', '.join(map(str, GRID_SHAPE))}), "
+                f"the resolution the network was trained at; got {grids.shape}"
             )
         x = torch.from_numpy(grids.astype(np.float32, copy=False)).to(self.device)[:, None]
         x = x.contiguous(memory_format=torch.channels_last_3d)
@@ -94,12 +104,16 @@ class Predictor:
         return probabilities[:, 0].float().cpu().numpy()
 
     def predict(self, occupancy: np.ndarray) -> np.ndarray:
-        """Probabilities (R, R, R) float32 that each voxel is graspable.
+        """Probabilities (R, R, R) float32 that each voxel is graspable, R = 32.
 
         Raises:
-            GraspStudioError: if ``occupancy`` is not a cubic 3D grid.
+            GraspStudioError: if ``occupancy`` is not a grid of the training resolution
+                (:data:`grasp_studio.voxelize.GRID_RESOLUTION`).
         """
         grid = np.asarray(occupancy)
-        if grid.ndim != 3 or len(set(grid.shape)) != 1:
-            raise GraspStudioError(f"occupancy must have shape (R, R, R), got {grid.shape}")
+        if grid.shape != GRID_SHAPE:
+            raise GraspStudioError(
+                f"occupancy must have shape {GRID_SHAPE}, the resolution the network was "
+                f"trained at; got {grid.shape}"
+            )
         return self.predict_batch(grid[None])[0]

@@ -17,18 +17,19 @@ Files written for ``out = checkpoints/NAME``:
 * ``NAME.safetensors``: the weights of the best validation IoU so far, with metadata;
 * ``NAME.log.csv``: one row per epoch (losses, IoU, learning rate, seconds);
 * ``NAME.state.pt``: the full training state for ``--resume`` (tensors only, read back with
-  ``weights_only=True``).
+  ``weights_only=True``), with the data hash, split and settings that a resumed run must share.
 """
 
 from __future__ import annotations
 
 import csv
 import math
+import pickle
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Literal, cast
+from typing import Any, Literal, cast, get_args
 
 import numpy as np
 import torch
@@ -38,16 +39,27 @@ from torch.optim.swa_utils import AveragedModel
 from grasp_studio.checkpoints import (
     CheckpointError,
     CheckpointInfo,
+    first_line,
     load_checkpoint,
     save_checkpoint,
 )
 from grasp_studio.dataset import GraspDataset, Split, augment, split_by_model
-from grasp_studio.networks import Architecture, GraspNet, build_network
-from grasp_studio.predict import resolve_device, use_bf16
+from grasp_studio.errors import GraspStudioError
+from grasp_studio.files import atomic_write
+from grasp_studio.networks import ARCHITECTURES, MAX_LEVELS, Architecture, GraspNet, build_network
+from grasp_studio.predict import Precision, resolve_device, use_bf16
 
 Loss = Literal["bce", "bce+dice"]
 
 LOG_FIELDS = ("epoch", "train_loss", "train_iou", "val_loss", "val_iou", "learning_rate", "seconds")
+
+# Settings a resumed run must share with the saved state: the network's shape (and dropout),
+# and the seed, which picks the split and the fixed validation copies.
+RESUME_FIELDS = ("architecture", "base_width", "levels", "dropout", "seed")
+
+
+class TrainingStateError(CheckpointError):
+    """A training state cannot be resumed: unreadable, damaged, or from another run."""
 
 
 @dataclass
@@ -107,6 +119,45 @@ class TrainConfig:
     precision: str = "auto"
     threads: int = 0
     max_minutes: float = 0.0
+
+    def __post_init__(self) -> None:
+        """Refuse settings that would crash deep inside the run or silently train nothing.
+
+        Raises:
+            GraspStudioError: the first setting out of range, named with its value.
+        """
+        requirements = (
+            ("architecture", self.architecture in ARCHITECTURES, f"one of {ARCHITECTURES}"),
+            ("epochs", self.epochs >= 1, "at least 1"),
+            # Batch norm needs two samples per step; smaller batches are skipped.
+            ("batch_size", self.batch_size >= 2, "at least 2"),
+            ("learning_rate", self.learning_rate > 0, "positive"),
+            ("min_learning_rate", self.min_learning_rate >= 0, "at least 0"),
+            ("patience", self.patience >= 0, "at least 0"),
+            ("decay", 0 < self.decay < 1, "in (0, 1)"),
+            ("rho", 0 <= self.rho < 1, "in [0, 1)"),
+            ("base_width", self.base_width >= 1, "at least 1"),
+            ("levels", 1 <= self.levels <= MAX_LEVELS, f"in [1, {MAX_LEVELS}]"),
+            ("dropout", 0 <= self.dropout < 1, "in [0, 1)"),
+            ("yaw_probability", 0 <= self.yaw_probability <= 1, "in [0, 1]"),
+            ("shrink", 0 <= self.shrink < 1, "in [0, 1)"),
+            ("ema_decay", 0 <= self.ema_decay < 1, "in [0, 1)"),
+            ("loss", self.loss in get_args(Loss), f"one of {get_args(Loss)}"),
+            ("copies_per_epoch", self.copies_per_epoch >= 1, "at least 1"),
+            ("precision", self.precision in get_args(Precision), f"one of {get_args(Precision)}"),
+            ("threads", self.threads >= 0, "at least 0"),
+            ("max_minutes", self.max_minutes >= 0, "at least 0"),
+        )
+        for name, valid, requirement in requirements:
+            if not valid:
+                raise GraspStudioError(f"{name} must be {requirement}, got {getattr(self, name)!r}")
+        if self.device != "auto":
+            try:
+                torch.device(self.device)
+            except RuntimeError:
+                raise GraspStudioError(
+                    f"device must be auto, cpu or cuda[:N], got {self.device!r}"
+                ) from None
 
 
 @dataclass
@@ -262,6 +313,11 @@ class Trainer:
         self.history: list[EpochRecord] = []
         self.train_set = data.subset(self.split.train)
         val = data.subset(self.split.val)
+        if len(self.train_set) * config.copies_per_epoch < 2 or len(val) == 0:
+            raise GraspStudioError(
+                f"{data.source}: too few models for a run ({len(self.train_set)} to train on, "
+                f"{len(val)} to validate on)"
+            )
         self.val_occupancy, self.val_graspable = _fixed_validation_set(
             val, config.seed, config.yaw_probability, config.shrink
         )
@@ -304,38 +360,77 @@ class Trainer:
             "torch_rng": torch.get_rng_state(),
             "history": [asdict(r) for r in self.history],
             "config": asdict(self.config),
+            "data_sha256": self.data.sha256,
+            "split": self.split.to_dict(),
         }
-        temporary = self.paths["state"].with_name(self.paths["state"].name + ".tmp")
-        torch.save(state, temporary)
-        temporary.replace(self.paths["state"])
+        atomic_write(self.paths["state"], lambda temporary: torch.save(state, temporary))
 
     def resume(self) -> None:
         """Continue from ``NAME.state.pt``.
 
         Raises:
             FileNotFoundError: if there is no state to resume from.
+            TrainingStateError: an unreadable or damaged state, or one of another run (see
+                :meth:`_check_same_run`).
         """
         path = self.paths["state"]
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no training state to resume from")
-        state = torch.load(path, map_location=self.device, weights_only=True)
-        if state["config"]["architecture"] != self.config.architecture:
-            raise ValueError(
-                f"{path} is a {state['config']['architecture']} run, not {self.config.architecture}"
+        try:
+            state = torch.load(path, map_location=self.device, weights_only=True)
+        except (RuntimeError, OSError, EOFError, ValueError, pickle.UnpicklingError) as error:
+            raise TrainingStateError(
+                f"{path}: not a readable training state ({first_line(error)})"
+            ) from None
+        if not isinstance(state, dict) or not isinstance(state.get("config"), dict):
+            raise TrainingStateError(f"{path}: not a training state (no settings in it)")
+        self._check_same_run(path, state)
+        if self.average is not None and not state.get("average"):
+            raise TrainingStateError(f"{path} has no weight average; resume with --ema-decay 0")
+        try:
+            self.model.load_state_dict(state["model"])
+            if self.average is not None:
+                self.average.load_state_dict(state["average"])
+            self.optimizer.load_state_dict(state["optimizer"])
+            self.scheduler.load_state_dict(state["scheduler"])
+            self.epoch = int(state["epoch"])
+            self.best_val_iou = float(state["best_val_iou"])
+            self.best_epoch = int(state["best_epoch"])
+            self.rng.bit_generator.state = state["rng"]
+            torch.set_rng_state(state["torch_rng"])
+            self.history = [EpochRecord(**r) for r in state["history"]]
+        except (KeyError, RuntimeError, TypeError, ValueError) as error:
+            raise TrainingStateError(
+                f"{path}: damaged training state ({first_line(error)})"
+            ) from None
+
+    def _check_same_run(self, path: Path, state: dict[str, Any]) -> None:
+        """Refuse a state of another network, seed, data or split.
+
+        Resuming on other data or another split would train on models the saved run held out
+        for validation and test. A field the state lacks (written before it was recorded) is
+        not checked.
+
+        Raises:
+            TrainingStateError: naming ``path`` and the first difference.
+        """
+        saved, ours = state["config"], asdict(self.config)
+        for name in RESUME_FIELDS:
+            if name in saved and saved[name] != ours[name]:
+                raise TrainingStateError(
+                    f"{path} was trained with {name} {saved[name]!r}, this run has "
+                    f"{ours[name]!r}; resume with the same settings or train into another --out"
+                )
+        if "data_sha256" in state and state["data_sha256"] != self.data.sha256:
+            raise TrainingStateError(
+                f"{path} was trained on other data (hash differs) than {self.data.source}; "
+                "resuming would train on its validation and test models"
             )
-        self.model.load_state_dict(state["model"])
-        if self.average is not None:
-            if not state.get("average"):
-                raise ValueError(f"{path} has no weight average; resume with --ema-decay 0")
-            self.average.load_state_dict(state["average"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.scheduler.load_state_dict(state["scheduler"])
-        self.epoch = int(state["epoch"])
-        self.best_val_iou = float(state["best_val_iou"])
-        self.best_epoch = int(state["best_epoch"])
-        self.rng.bit_generator.state = state["rng"]
-        torch.set_rng_state(state["torch_rng"])
-        self.history = [EpochRecord(**r) for r in state["history"]]
+        if "split" in state and state["split"] != self.split.to_dict():
+            raise TrainingStateError(
+                f"{path} was trained on another train/val/test split; "
+                "resuming would train on its validation and test models"
+            )
 
     def checkpoint_info(self) -> CheckpointInfo:
         """Metadata for the best checkpoint."""

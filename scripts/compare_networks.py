@@ -21,12 +21,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from grasp_studio.checkpoints import read_checkpoint_info
-from grasp_studio.dataset import Split, load_dataset
+from grasp_studio.checkpoints import read_checkpoint_info, recorded_split
+from grasp_studio.commands import DEFAULT_DATA
+from grasp_studio.dataset import GraspDataset, Split, load_dataset
+from grasp_studio.errors import GraspStudioError
 from grasp_studio.evaluation import evaluate, mean_over_categories
 from grasp_studio.predict import Predictor
-
-DEFAULT_DATA = Path("../shared/data/pc-3d-grasp-ds/pc-3d-grasp-ds-dev.zip")
 
 
 def paired_bootstrap(
@@ -49,6 +49,24 @@ def paired_bootstrap(
     return out
 
 
+def common_split(first: Path, second: Path, data_path: Path) -> tuple[Split, GraspDataset]:
+    """The split both checkpoints were trained on, and the data it applies to.
+
+    Raises:
+        GraspStudioError: unreadable checkpoints, different splits, or data that is not what
+            either was trained on (the split's indices would pick other models).
+    """
+    infos = [read_checkpoint_info(p) for p in (first, second)]
+    if infos[0].split != infos[1].split or infos[0].split is None:
+        raise GraspStudioError("the two checkpoints were not trained on the same split")
+    data = load_dataset(data_path)
+    # Both: the same split indices could have been recorded on two different data sets.
+    split, _ = (
+        recorded_split(p, info, data) for p, info in zip((first, second), infos, strict=True)
+    )
+    return split, data
+
+
 def main() -> None:
     """Evaluate both checkpoints, bootstrap, print a summary (or JSON)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -63,14 +81,15 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
-    splits = [read_checkpoint_info(p).split for p in (args.first, args.second)]
-    if splits[0] != splits[1] or splits[0] is None:
-        raise SystemExit("error: the two checkpoints were not trained on the same split")
-    data = load_dataset(args.data)
-    subset = data.subset(Split.from_dict(splits[0]).indices(args.split))
-    per_object = [
-        evaluate(Predictor.from_checkpoint(p), subset).per_object for p in (args.first, args.second)
-    ]
+    try:
+        split, data = common_split(args.first, args.second, args.data)
+        subset = data.subset(split.indices(args.split))
+        per_object = [
+            evaluate(Predictor.from_checkpoint(p), subset).per_object
+            for p in (args.first, args.second)
+        ]
+    except GraspStudioError as error:
+        raise SystemExit(f"error: {error}") from None
     categories = list(subset.categories)
     samples = paired_bootstrap(*per_object, categories, resamples=args.resamples, seed=args.seed)
     difference = samples[:, 0] - samples[:, 1]

@@ -1,18 +1,24 @@
 from __future__ import annotations
 
+import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from safetensors.torch import save_file
 
 from grasp_studio.checkpoints import (
+    METADATA_KEY,
     CheckpointError,
     CheckpointInfo,
     load_checkpoint,
     read_checkpoint_info,
+    recorded_split,
     save_checkpoint,
 )
+from grasp_studio.dataset import load_dataset, split_by_model
 from grasp_studio.networks import build_network
 from grasp_studio.predict import Predictor
 from tests.conftest import RESUNET_CHECKPOINT
@@ -68,6 +74,71 @@ def test_corrupt_truncated_and_mismatched_files(tmp_path: Path) -> None:
     )
     with pytest.raises(CheckpointError, match="do not match a resunet network"):
         load_checkpoint(lying)
+
+
+def _with_metadata(path: Path, text: str) -> Path:
+    """A small network's weights under the given grasp_studio metadata text."""
+    model = build_network("unet", base_width=4, levels=2)
+    save_file(dict(model.state_dict()), str(path), metadata={METADATA_KEY: text})
+    return path
+
+
+@pytest.mark.parametrize("text", ["[1, 2]", '"unet"', "null", "3"])
+def test_metadata_that_is_not_an_object_is_refused(tmp_path: Path, text: str) -> None:
+    path = _with_metadata(tmp_path / "list.safetensors", text)
+    with pytest.raises(CheckpointError, match=r"list\.safetensors: damaged grasp_studio metadata"):
+        load_checkpoint(path)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"levels": 0}, "levels 0"),
+        ({"levels": 9}, "levels 9"),
+        ({"levels": True}, "levels is bool"),
+        ({"base_width": "16"}, "base_width is str"),
+        ({"base_width": 0}, "base_width 0"),
+        ({"architecture": 3}, "architecture is int"),
+        ({"architecture": "vgg"}, "unknown architecture"),
+        ({"metrics": []}, "metrics is list"),
+        ({"split": {"train": [0]}}, "damaged split"),
+        ({"split": "abc"}, "split is str"),
+    ],
+)
+def test_metadata_fields_of_the_wrong_type_or_range_are_refused(
+    tmp_path: Path, change: dict, message: str
+) -> None:
+    fields = {"architecture": "unet", "base_width": 4, "levels": 2, **change}
+    path = _with_metadata(tmp_path / "bad.safetensors", json.dumps(fields))
+    for read in (read_checkpoint_info, load_checkpoint):
+        with pytest.raises(CheckpointError, match=message) as refused:
+            read(path)
+        assert str(path) in str(refused.value)
+
+
+def test_a_failed_save_leaves_neither_file_nor_temporary(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def half_written(tensors: dict, filename: str, metadata: dict) -> None:
+        Path(filename).write_bytes(b"half")
+        raise OSError("disk full")
+
+    monkeypatch.setattr("grasp_studio.checkpoints.save_file", half_written)
+    with pytest.raises(OSError, match="disk full"):
+        _small_checkpoint(tmp_path / "net.safetensors")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_recorded_split_applies_to_the_training_data_only(tiny_dataset_zip: Path) -> None:
+    data = load_dataset(tiny_dataset_zip)
+    split = split_by_model(data.categories, seed=0)
+    info = CheckpointInfo("unet", 4, 2, split=split.to_dict(), data_sha256=data.sha256)
+    assert recorded_split("net.safetensors", info, data).to_dict() == split.to_dict()
+    other = dataclasses.replace(data, sha256="another dataset")
+    with pytest.raises(CheckpointError, match=r"hash differs.*split does not apply"):
+        recorded_split("net.safetensors", info, other)
+    with pytest.raises(CheckpointError, match=r"net\.safetensors: no split recorded"):
+        recorded_split("net.safetensors", dataclasses.replace(info, split=None), data)
 
 
 def test_a_pickle_file_is_refused(tmp_path: Path) -> None:

@@ -7,8 +7,11 @@ from pathlib import Path
 
 import pytest
 
-from grasp_studio.checkpoints import read_checkpoint_info
+from grasp_studio.checkpoints import CheckpointInfo, read_checkpoint_info, save_checkpoint
 from grasp_studio.cli import main
+from grasp_studio.dataset import load_dataset, split_by_model
+from grasp_studio.networks import build_network
+from tests.conftest import REPO_ROOT
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
@@ -101,3 +104,67 @@ def test_bad_input_is_one_line_and_exit_2(
     message = capsys.readouterr().err.strip()
     assert message.startswith("error: ") and "broken.safetensors" in message
     assert len(message.splitlines()) == 1
+
+
+def _one_line_error(capsys: pytest.CaptureFixture[str], *args: str) -> str:
+    """Run the CLI in-process; assert exit 2 with one ``error:`` line, and return it."""
+    with pytest.raises(SystemExit) as exit_info:
+        main(list(args))
+    assert exit_info.value.code == 2
+    message = capsys.readouterr().err.strip()
+    assert message.startswith("error: ") and len(message.splitlines()) == 1, message
+    return message
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [("--dropout", "1"), ("--ema-decay", "1"), ("--batch-size", "0"), ("--copies-per-epoch", "0")],
+)
+def test_bad_train_options_are_one_line_before_reading_data(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], option: str, value: str
+) -> None:
+    # The data does not exist: the option is refused before it would be read.
+    args = ["train", "--data", str(tmp_path / "absent.zip"), "--out", str(tmp_path / "x")]
+    message = _one_line_error(capsys, *args, option, value)
+    assert option.removeprefix("--").replace("-", "_") in message
+
+
+def test_resuming_a_corrupt_state_is_one_line(
+    tiny_dataset_zip: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "tiny"
+    state = out.with_name("tiny.state.pt")
+    state.write_bytes(b"\x00" * 64)
+    message = _one_line_error(
+        capsys, "train", "--arch", "unet", "--base-width", "4", "--threads", "1",
+        "--data", str(tiny_dataset_zip), "--out", str(out), "--resume",
+    )  # fmt: skip
+    assert str(state) in message and "not a readable training state" in message
+
+
+def test_eval_and_compare_refuse_data_the_checkpoint_was_not_trained_on(
+    tiny_dataset_zip: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = load_dataset(tiny_dataset_zip)
+    info = CheckpointInfo(
+        "unet",
+        base_width=4,
+        levels=2,
+        split=split_by_model(data.categories, seed=0).to_dict(),
+        data_sha256="another dataset",
+    )
+    model = build_network("unet", base_width=4, levels=2)
+    first = save_checkpoint(tmp_path / "first.safetensors", model, info)
+    second = save_checkpoint(tmp_path / "second.safetensors", model, info)
+    message = _one_line_error(
+        capsys, "eval", "--checkpoint", str(first), "--data", str(tiny_dataset_zip)
+    )
+    assert "hash differs" in message and message.endswith("use --split all")
+    compared = subprocess.run(
+        [sys.executable, str(REPO_ROOT / "scripts" / "compare_networks.py"), str(first),
+         str(second), "--data", str(tiny_dataset_zip), "--threads", "1"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert compared.returncode == 1
+    assert compared.stderr.startswith("error: ") and "hash differs" in compared.stderr
+    assert len(compared.stderr.strip().splitlines()) == 1

@@ -1,5 +1,5 @@
 """The training loop's additions to the paper's recipe: the weight average and its resume,
-the Dice term, and starting from a checkpoint."""
+the Dice term, and starting from a checkpoint; the settings and states it refuses."""
 
 from __future__ import annotations
 
@@ -11,9 +11,11 @@ import torch
 
 from grasp_studio.checkpoints import CheckpointError, load_checkpoint
 from grasp_studio.dataset import load_dataset, split_by_model
+from grasp_studio.errors import GraspStudioError
 from grasp_studio.training import (
     TrainConfig,
     Trainer,
+    TrainingStateError,
     make_loss,
     soft_dice_loss,
     warmed_up_average,
@@ -69,8 +71,82 @@ def test_resuming_an_averaged_run_without_the_average_is_refused(
     data = load_dataset(tiny_dataset_zip)
     Trainer(data, _config(1, ema_decay=0.0), tmp_path / "plain").run()
     trainer = Trainer(data, _config(2), tmp_path / "plain")
-    with pytest.raises(ValueError, match="no weight average"):
+    with pytest.raises(TrainingStateError, match="no weight average"):
         trainer.resume()
+
+
+def test_resume_refuses_another_network_seed_data_or_split(
+    tiny_dataset_zip: Path, tmp_path: Path
+) -> None:
+    data = load_dataset(tiny_dataset_zip)
+    out = tmp_path / "run"
+    Trainer(data, _config(1), out).run()
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]  # atomic writes
+    other_data = dataclasses.replace(data, sha256="another dataset")
+    refusals = {
+        "other data": Trainer(other_data, _config(2), out),
+        "another train/val/test split": Trainer(
+            data, _config(2), out, split=split_by_model(data.categories, seed=1)
+        ),
+        "seed 0": Trainer(data, _config(2, seed=1), out),
+        "base_width 4": Trainer(data, _config(2, base_width=8), out),
+        "architecture 'unet'": Trainer(data, _config(2, architecture="encdec"), out),
+        "dropout 0.0": Trainer(data, _config(2, dropout=0.5), out),
+    }
+    for reason, trainer in refusals.items():
+        with pytest.raises(TrainingStateError, match=reason) as refused:
+            trainer.resume()
+        assert str(trainer.paths["state"]) in str(refused.value), reason
+        assert len(str(refused.value).splitlines()) == 1
+        assert trainer.epoch == 0  # nothing was restored
+
+    # A state written before the data hash and split were recorded still resumes.
+    state_path = Trainer(data, _config(2), out).paths["state"]
+    state = torch.load(state_path, weights_only=True)
+    del state["data_sha256"], state["split"]
+    torch.save(state, state_path)
+    old = Trainer(other_data, _config(2), out)
+    old.resume()
+    assert old.epoch == 1 and len(old.history) == 1
+
+
+def test_damaged_state_is_one_line_naming_the_file(tiny_dataset_zip: Path, tmp_path: Path) -> None:
+    data = load_dataset(tiny_dataset_zip)
+    trainer = Trainer(data, _config(1), tmp_path / "run")
+    path = trainer.paths["state"]
+    path.write_bytes(b"not a state")
+    with pytest.raises(TrainingStateError, match="not a readable training state") as refused:
+        trainer.resume()
+    assert str(path) in str(refused.value) and len(str(refused.value).splitlines()) == 1
+    torch.save([1, 2, 3], path)
+    with pytest.raises(TrainingStateError, match="not a training state"):
+        trainer.resume()
+    # Settings and an average, but no weights.
+    torch.save(
+        {"config": dataclasses.asdict(trainer.config), "average": {"n": torch.ones(1)}}, path
+    )
+    with pytest.raises(TrainingStateError, match="damaged training state"):
+        trainer.resume()
+
+
+@pytest.mark.parametrize(
+    ("setting", "value"),
+    [
+        ("dropout", 1.0),
+        ("ema_decay", 1.0),
+        ("batch_size", 0),
+        ("batch_size", 1),
+        ("copies_per_epoch", 0),
+        ("levels", 0),
+        ("levels", 6),  # the 32³ grid halves five times
+        ("decay", 1.0),
+        ("loss", "focal"),
+        ("device", "gpu"),
+    ],
+)
+def test_bad_settings_are_refused_up_front(setting: str, value: object) -> None:
+    with pytest.raises(GraspStudioError, match=setting):
+        TrainConfig(**{setting: value})  # type: ignore[arg-type]
 
 
 def test_soft_dice_matches_hand_computed_overlap() -> None:

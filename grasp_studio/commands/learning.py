@@ -11,10 +11,8 @@ from typing import Annotated, Literal
 
 import tyro
 
+from grasp_studio.commands import DEFAULT_CHECKPOINT, DEFAULT_DATA
 from grasp_studio.errors import GraspStudioError
-
-DEFAULT_DATA = Path("../shared/data/pc-3d-grasp-ds/pc-3d-grasp-ds-dev.zip")
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "resunet.safetensors"
 
 
 def train(
@@ -73,18 +71,9 @@ def train(
     from grasp_studio.dataset import load_dataset
     from grasp_studio.evaluation import evaluate
     from grasp_studio.predict import Predictor
-    from grasp_studio.training import TrainConfig, Trainer
+    from grasp_studio.training import EpochRecord, TrainConfig, Trainer
 
-    dataset = load_dataset(data)
-    if limit_models > 0:
-        names = np.asarray(dataset.categories)
-        keep = np.concatenate(
-            [np.flatnonzero(names == c)[:limit_models] for c in dataset.category_names]
-        )
-        # A different set of models is different training data: give it its own hash.
-        dataset = dataclasses.replace(
-            dataset.subset(np.sort(keep)), sha256=f"{dataset.sha256}-first{limit_models}"
-        )
+    # The settings first: a bad option is refused before the data is read.
     config = TrainConfig(
         architecture=arch,
         epochs=epochs,
@@ -103,8 +92,18 @@ def train(
         threads=threads,
         max_minutes=max_minutes,
     )
+    dataset = load_dataset(data)
+    if limit_models > 0:
+        names = np.asarray(dataset.categories)
+        keep = np.concatenate(
+            [np.flatnonzero(names == c)[:limit_models] for c in dataset.category_names]
+        )
+        # A different set of models is different training data: give it its own hash.
+        dataset = dataclasses.replace(
+            dataset.subset(np.sort(keep)), sha256=f"{dataset.sha256}-first{limit_models}"
+        )
 
-    def report(record) -> None:
+    def report(record: EpochRecord) -> None:
         bar.n = record.epoch
         bar.set_postfix(
             loss=f"{record.train_loss:.4f}",
@@ -114,13 +113,14 @@ def train(
         )
         bar.refresh()
 
-    # Built before the bar, so a refused set-up is one line on stderr.
+    # Built and resumed before the bar, so a refused set-up is one line on stderr.
     trainer = Trainer(dataset, config, out, progress=report)
-    bar = tqdm(total=epochs, desc=f"train {arch}", unit="epoch", file=sys.stderr)
     if resume:
         trainer.resume()
-        bar.n = trainer.epoch
-        bar.refresh()  # show where the run stands now, not only after the next epoch
+    # `initial`: a resumed bar shows where the run stands now, not only after the next epoch.
+    bar = tqdm(
+        total=epochs, initial=trainer.epoch, desc=f"train {arch}", unit="epoch", file=sys.stderr
+    )
     trainer.run()
     bar.close()
     checkpoint = trainer.paths["checkpoint"]
@@ -161,21 +161,19 @@ def eval_(
         precision: auto uses bf16 autocast where the hardware supports it.
         json_output: Print one JSON object instead of a table.
     """
-    from grasp_studio.dataset import Split, load_dataset
+    from grasp_studio.checkpoints import CheckpointError, recorded_split
+    from grasp_studio.dataset import load_dataset
     from grasp_studio.evaluation import evaluate
     from grasp_studio.predict import Predictor
 
     predictor = Predictor.from_checkpoint(checkpoint, device=device, precision=precision)
     dataset = load_dataset(data)
     if split != "all":
-        if predictor.info.split is None:
-            raise GraspStudioError(f"{checkpoint}: no split recorded; use --split all")
-        if predictor.info.data_sha256 != dataset.sha256:
-            raise GraspStudioError(
-                f"{data} is not the data {checkpoint} was trained on (hash differs); "
-                "its train/val/test split does not apply: use --split all"
-            )
-        dataset = dataset.subset(Split.from_dict(predictor.info.split).indices(split))
+        try:
+            recorded = recorded_split(checkpoint, predictor.info, dataset)
+        except CheckpointError as error:
+            raise GraspStudioError(f"{error}; use --split all") from None
+        dataset = dataset.subset(recorded.indices(split))
     tick = time.perf_counter()
     result = evaluate(predictor, dataset, threshold=threshold)
     seconds = time.perf_counter() - tick

@@ -6,10 +6,17 @@ import json
 import statistics
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Literal
+from typing import TYPE_CHECKING, Literal
 
 import tyro
 
+from grasp_studio.commands import (
+    CHECKPOINT_DIR,
+    DEFAULT_CHECKPOINT,
+    SAMPLE_OBJECTS,
+    SHIPPED_NETWORKS,
+    JsonFlag,
+)
 from grasp_studio.errors import GraspStudioError
 
 if TYPE_CHECKING:
@@ -17,14 +24,8 @@ if TYPE_CHECKING:
 
     from grasp_studio.pipeline import PipelineResult
 
-_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_CHECKPOINT = _ROOT / "checkpoints" / "resunet.safetensors"
-DEFAULT_CHECKPOINTS = _ROOT / "checkpoints"
-DEFAULT_OBJECTS = _ROOT / "sample_objects"
-NETWORKS = ("resunet", "unet", "encdec")
 # The paper's run times (Section V; a Tesla K40m GPU machine), in milliseconds.
 PAPER_MS = {"voxelize_ms": 150.0, "predict_ms": 130.0, "plan_ms": 1320.0, "total_ms": 1600.0}
-JsonFlag = Annotated[bool, tyro.conf.arg(name="json")]
 
 
 def _object_points(path: Path, n_points: int, seed: int) -> np.ndarray:
@@ -150,8 +151,8 @@ def _sample_object_points(objects: Path, n_points: int) -> dict[str, np.ndarray]
 
 def bench(
     *,
-    checkpoints: Path = DEFAULT_CHECKPOINTS,
-    objects: Path = DEFAULT_OBJECTS,
+    checkpoints: Path = CHECKPOINT_DIR,
+    objects: Path = SAMPLE_OBJECTS,
     repeats: int = 20,
     warmup: int = 3,
     n_points: int = 20_000,
@@ -192,7 +193,9 @@ def bench(
         raise GraspStudioError("need --repeats >= 1, --warmup >= 0 and --threads >= 0")
     if threads:
         torch.set_num_threads(threads)
-    available = [name for name in NETWORKS if (checkpoints / f"{name}.safetensors").is_file()]
+    available = [
+        name for name in SHIPPED_NETWORKS if (checkpoints / f"{name}.safetensors").is_file()
+    ]
     if not available:
         raise GraspStudioError(f"{checkpoints}: no resunet/unet/encdec .safetensors checkpoint")
     samples = _sample_object_points(objects, n_points)

@@ -7,10 +7,9 @@ import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Literal
+from typing import TYPE_CHECKING, Literal
 
-import tyro
-
+from grasp_studio.commands import DEFAULT_CHECKPOINT, JsonFlag
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.files import atomic_write, atomic_write_text
 
@@ -19,10 +18,7 @@ if TYPE_CHECKING:
     from grasp_studio.simulation import TrialConfig, TrialResult
     from grasp_studio.simulation.batch import TrialsSummary
 
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "resunet.safetensors"
 GENERATED_DEFAULT_PER_CATEGORY = 50
-
-JsonFlag = Annotated[bool, tyro.conf.arg(name="json")]
 
 
 def load_trial_objects(

@@ -5,14 +5,14 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
+from grasp_studio.commands import CHECKPOINT_DIR, SAMPLE_OBJECTS
 
 
 def app(
     *,
-    objects: Path = REPO_ROOT / "sample_objects",
+    objects: Path = SAMPLE_OBJECTS,
     checkpoint: Path | None = None,
-    checkpoints: Path = REPO_ROOT / "checkpoints",
+    checkpoints: Path = CHECKPOINT_DIR,
     labels_dir: Path | None = None,
     host: str = "127.0.0.1",
     port: int = 8080,
