@@ -171,7 +171,8 @@ def test_network_switch_updates_the_overlay(browser: tuple[object, ClientView]) 
     assert view.wait_applied(view.session.generation, 60)
     second = view.session.result
     assert first.architecture != second.architecture
-    assert not np.array_equal(first.graspable_voxels, second.graspable_voxels)
+    # Two trained networks may agree on every voxel of a mug at 0.5; their outputs still differ.
+    assert not np.array_equal(first.network_probabilities, second.network_probabilities)
     if second.graspable_voxels.any():
         page.wait_for_function(
             "(n) => !!window.__viserMutable?.nodeRefFromName?.[n]",
