@@ -51,11 +51,20 @@ from grasp_studio.predict import Precision, resolve_device, use_bf16
 
 Loss = Literal["bce", "bce+dice"]
 
-LOG_FIELDS = ("epoch", "train_loss", "train_iou", "val_loss", "val_iou", "learning_rate", "seconds")
+LOG_FIELDS = (
+    "epoch",
+    "train_loss",
+    "train_iou",
+    "val_loss",
+    "val_iou",
+    "val_category_iou",
+    "learning_rate",
+    "seconds",
+)
 
 # Settings a resumed run must share with the saved state: the network's shape (and dropout),
 # and the seed, which picks the split and the fixed validation copies.
-RESUME_FIELDS = ("architecture", "base_width", "levels", "dropout", "seed")
+RESUME_FIELDS = ("architecture", "base_width", "levels", "dropout", "seed", "balance_categories")
 
 
 class TrainingStateError(CheckpointError):
@@ -91,6 +100,12 @@ class TrainConfig:
             model was ever trained on.
         copies_per_epoch: Augmented copies of each training model per epoch; 8 (each of the
             paper's symmetries once) reproduces the paper's epoch size.
+        balance_categories: Weigh every category equally, as the evaluation's category mean
+            does: each epoch draws its samples category by category in equal numbers (same
+            epoch size, symmetries at random), and the best checkpoint is chosen by the
+            validation category mean instead of the mean over objects. The developer data
+            has 136 chairs but 40 guitars and 40 lamps, so by default the rare categories
+            count for a tenth of the samples each but a fifth of the score.
         device: ``auto``, ``cpu`` or ``cuda``.
         precision: ``auto`` (bf16 where the hardware has it), ``fp32`` or ``bf16``.
         threads: CPU threads for torch (0: all cores).
@@ -115,6 +130,7 @@ class TrainConfig:
     loss: Loss = "bce"
     init_from: str = ""
     copies_per_epoch: int = 8
+    balance_categories: bool = False
     device: str = "auto"
     precision: str = "auto"
     threads: int = 0
@@ -171,6 +187,8 @@ class EpochRecord:
     val_iou: float
     learning_rate: float
     seconds: float
+    # Logs and states written before this column existed have none.
+    val_category_iou: float = math.nan
 
 
 def output_paths(out: str | Path) -> dict[str, Path]:
@@ -243,8 +261,12 @@ def warmed_up_average(decay: float) -> Callable[..., None]:
 
 def _fixed_validation_set(
     data: GraspDataset, seed: int, yaw_probability: float, shrink: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Validation models as they are, plus one seeded augmented copy of each (fixed per run)."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validation models as they are, plus one seeded augmented copy of each (fixed per run).
+
+    Returns:
+        Occupancy and graspable grids, and the category name of each grid.
+    """
     rng = np.random.default_rng(seed + 1_000_003)
     occupancy, graspable = [data.occupancy], [data.graspable]
     copies = [
@@ -253,7 +275,53 @@ def _fixed_validation_set(
     ]
     occupancy.append(np.stack([c[0] for c in copies]))
     graspable.append(np.stack([c[1] for c in copies]))
-    return np.concatenate(occupancy), np.concatenate(graspable)
+    categories = np.asarray(data.categories * 2)
+    return np.concatenate(occupancy), np.concatenate(graspable), categories
+
+
+def _category_mean(values: np.ndarray, categories: np.ndarray) -> float:
+    """Mean over categories of the per-category mean of ``values``."""
+    return float(np.mean([values[categories == c].mean() for c in np.unique(categories)]))
+
+
+def epoch_samples(
+    categories: tuple[str, ...],
+    copies: int,
+    rng: np.random.Generator,
+    *,
+    balance_categories: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The (model index, symmetry element) pairs of one epoch, in training order.
+
+    ``len(categories) * copies`` samples either way. By default each model appears ``copies``
+    times, and with 8 copies each of the paper's 8 symmetries once. Balanced, every category
+    gets an equal share of the samples, filled by drawing its models at random (with
+    replacement once a share is larger than the category), each with a random symmetry.
+    """
+    n_samples = len(categories) * copies
+    if not balance_categories:
+        order = rng.permutation(n_samples)
+        models = order // copies
+        elements = order % copies % 8 if copies >= 8 else rng.integers(0, 8, n_samples)
+        return models, elements
+    names = np.asarray(categories)
+    groups = [np.flatnonzero(names == c) for c in np.unique(names)]
+    shares = np.full(len(groups), n_samples // len(groups))
+    shares[: n_samples % len(groups)] += 1
+    # Whole passes over a category's models first, so each model is seen about equally often.
+    models = np.concatenate(
+        [
+            np.concatenate(
+                [
+                    np.tile(group, share // len(group)),
+                    rng.choice(group, share % len(group), replace=False),
+                ]
+            )
+            for group, share in zip(groups, shares, strict=True)
+        ]
+    )
+    order = rng.permutation(n_samples)
+    return models[order], rng.integers(0, 8, n_samples)
 
 
 class Trainer:
@@ -318,7 +386,7 @@ class Trainer:
                 f"{data.source}: too few models for a run ({len(self.train_set)} to train on, "
                 f"{len(val)} to validate on)"
             )
-        self.val_occupancy, self.val_graspable = _fixed_validation_set(
+        self.val_occupancy, self.val_graspable, self.val_categories = _fixed_validation_set(
             val, config.seed, config.yaw_probability, config.shrink
         )
 
@@ -440,7 +508,12 @@ class Trainer:
             "seconds_per_epoch": float(np.median(seconds)) if seconds else 0.0
         }
         if best is not None:
-            metrics.update(val_iou=best.val_iou, val_loss=best.val_loss, train_iou=best.train_iou)
+            metrics.update(
+                val_iou=best.val_iou,
+                val_category_iou=best.val_category_iou,
+                val_loss=best.val_loss,
+                train_iou=best.train_iou,
+            )
         return CheckpointInfo(
             architecture=self.config.architecture,
             base_width=self.config.base_width,
@@ -466,24 +539,27 @@ class Trainer:
     def train_epoch(self) -> tuple[float, float]:
         """One epoch; returns (mean loss, mean IoU) over its batches."""
         self.model.train()
-        copies = self.config.copies_per_epoch
-        # Sample k of model i uses symmetry k % 8: with 8 copies, each symmetry exactly once.
-        samples = self.rng.permutation(len(self.train_set) * copies)
+        models, elements = epoch_samples(
+            self.train_set.categories,
+            self.config.copies_per_epoch,
+            self.rng,
+            balance_categories=self.config.balance_categories,
+        )
         losses, ious = [], []
-        for start in range(0, len(samples), self.config.batch_size):
-            batch = samples[start : start + self.config.batch_size]
+        for start in range(0, len(models), self.config.batch_size):
+            batch = range(start, min(start + self.config.batch_size, len(models)))
             if len(batch) < 2:  # batch norm needs two samples
                 continue
             pairs = [
                 augment(
-                    self.train_set.occupancy[sample // copies],
-                    self.train_set.graspable[sample // copies],
+                    self.train_set.occupancy[models[k]],
+                    self.train_set.graspable[models[k]],
                     self.rng,
                     yaw_probability=self.config.yaw_probability,
                     shrink=self.config.shrink,
-                    element=int(sample % copies) % 8 if copies >= 8 else None,
+                    element=int(elements[k]),
                 )
-                for sample in batch
+                for k in batch
             ]
             x = self._to_tensor(np.stack([p[0] for p in pairs]))
             y = self._to_tensor(np.stack([p[1] for p in pairs]))
@@ -500,8 +576,8 @@ class Trainer:
         return float(np.mean(losses)), float(np.mean(ious))
 
     @torch.inference_mode()
-    def validate(self) -> tuple[float, float]:
-        """(mean loss, mean per-object IoU) of :attr:`evaluated_model` on the validation set."""
+    def validate(self) -> tuple[float, float, float]:
+        """Loss, mean IoU over objects and mean over categories, on the validation set."""
         model = self.evaluated_model
         model.eval()
         losses, ious = [], []
@@ -512,16 +588,25 @@ class Trainer:
                 logits = model(x).float()
             losses.append(float(self.loss_fn(logits, y)) * len(x))
             ious.extend(_batch_iou(logits, y).tolist())
-        return float(np.sum(losses) / len(self.val_occupancy)), float(np.mean(ious))
+        per_object = np.asarray(ious)
+        return (
+            float(np.sum(losses) / len(self.val_occupancy)),
+            float(per_object.mean()),
+            _category_mean(per_object, self.val_categories),
+        )
 
     def _append_log(self, record: EpochRecord) -> None:
         path = self.paths["log"]
         new = not path.exists() or self.epoch == 1
+        if not new:
+            with path.open(newline="") as handle:
+                # A log of an older version has other columns: rewrite it from the history.
+                new = next(csv.reader(handle), None) != list(LOG_FIELDS)
         with path.open("w" if new else "a", newline="") as handle:
             writer = csv.DictWriter(handle, fieldnames=LOG_FIELDS)
             if new:
                 writer.writeheader()
-            writer.writerow(asdict(record))
+            writer.writerows(asdict(r) for r in (self.history if new else [record]))
 
     def run(self) -> CheckpointInfo:
         """Train up to ``config.epochs``; Ctrl-C stops after saving a usable checkpoint."""
@@ -531,7 +616,7 @@ class Trainer:
             while self.epoch < self.config.epochs:
                 tick = time.monotonic()
                 train_loss, train_iou = self.train_epoch()
-                val_loss, val_iou = self.validate()
+                val_loss, val_iou, val_category_iou = self.validate()
                 self.scheduler.step(val_loss)
                 self.epoch += 1
                 record = EpochRecord(
@@ -540,13 +625,15 @@ class Trainer:
                     train_iou=train_iou,
                     val_loss=val_loss,
                     val_iou=val_iou,
+                    val_category_iou=val_category_iou,
                     learning_rate=float(self.optimizer.param_groups[0]["lr"]),
                     seconds=time.monotonic() - tick,
                 )
                 self.history.append(record)
                 self._append_log(record)
-                if val_iou > self.best_val_iou:
-                    self.best_val_iou, self.best_epoch = val_iou, self.epoch
+                score = val_category_iou if self.config.balance_categories else val_iou
+                if score > self.best_val_iou:
+                    self.best_val_iou, self.best_epoch = score, self.epoch
                     save_checkpoint(
                         self.paths["checkpoint"], self.evaluated_model, self.checkpoint_info()
                     )

@@ -1,11 +1,15 @@
 """The training loop's additions to the paper's recipe: the weight average and its resume,
-the Dice term, and starting from a checkpoint; the settings and states it refuses."""
+the Dice term, category balancing, and starting from a checkpoint; the settings and states it
+refuses."""
 
 from __future__ import annotations
 
+import csv
 import dataclasses
+from collections import Counter
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -16,6 +20,7 @@ from grasp_studio.training import (
     TrainConfig,
     Trainer,
     TrainingStateError,
+    epoch_samples,
     make_loss,
     soft_dice_loss,
     warmed_up_average,
@@ -92,6 +97,7 @@ def test_resume_refuses_another_network_seed_data_or_split(
         "base_width 4": Trainer(data, _config(2, base_width=8), out),
         "architecture 'unet'": Trainer(data, _config(2, architecture="encdec"), out),
         "dropout 0.0": Trainer(data, _config(2, dropout=0.5), out),
+        "balance_categories False": Trainer(data, _config(2, balance_categories=True), out),
     }
     for reason, trainer in refusals.items():
         with pytest.raises(TrainingStateError, match=reason) as refused:
@@ -195,3 +201,66 @@ def test_a_run_can_start_from_a_checkpoint_of_its_own_split_only(
             _config(1, base_width=8, init_from=str(first.paths["checkpoint"])),
             tmp_path / "wide",
         )
+
+
+def test_default_epoch_shows_each_model_in_each_symmetry_once() -> None:
+    categories = ("mug",) * 5 + ("lamp",) * 2
+    models, elements = epoch_samples(
+        categories, 8, np.random.default_rng(0), balance_categories=False
+    )
+    assert sorted(zip(models.tolist(), elements.tolist(), strict=True)) == [
+        (m, e) for m in range(7) for e in range(8)
+    ]
+
+
+def test_balanced_epoch_gives_each_category_an_equal_share() -> None:
+    categories = ("chair",) * 10 + ("lamp",) * 3 + ("mug",) * 6
+    models, elements = epoch_samples(
+        categories, 8, np.random.default_rng(0), balance_categories=True
+    )
+    assert len(models) == 19 * 8  # the epoch keeps its size
+    shares = Counter(categories[m] for m in models)
+    assert max(shares.values()) - min(shares.values()) <= 1
+    # Within a category the models are used in whole passes: counts differ by at most one.
+    for name in ("chair", "lamp", "mug"):
+        counts = Counter(m for m in models if categories[m] == name)
+        assert len(counts) == categories.count(name)
+        assert max(counts.values()) - min(counts.values()) <= 1
+    assert set(elements.tolist()) <= set(range(8))
+
+
+def test_balanced_run_keeps_the_best_category_mean_and_logs_both_means(
+    tiny_dataset_zip: Path, tmp_path: Path
+) -> None:
+    data = load_dataset(tiny_dataset_zip)
+    trainer = Trainer(data, _config(2, balance_categories=True), tmp_path / "balanced")
+    scores = iter([(0.5, 0.9, 0.2), (0.5, 0.1, 0.6)])  # (loss, object mean, category mean)
+    trainer.validate = lambda: next(scores)  # type: ignore[method-assign]
+    trainer.run()
+    assert trainer.best_epoch == 2 and trainer.best_val_iou == 0.6
+    info = load_checkpoint(trainer.paths["checkpoint"])[1]
+    assert info.metrics["val_category_iou"] == 0.6 and info.metrics["val_iou"] == 0.1
+    with trainer.paths["log"].open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert [float(r["val_category_iou"]) for r in rows] == [0.2, 0.6]
+
+
+def test_resumed_log_of_an_older_version_is_rewritten_with_every_column(
+    tiny_dataset_zip: Path, tmp_path: Path
+) -> None:
+    data = load_dataset(tiny_dataset_zip)
+    first = Trainer(data, _config(1), tmp_path / "old")
+    first.run()
+    log = first.paths["log"]
+    rows = list(csv.DictReader(log.open()))
+    old_columns = [c for c in rows[0] if c != "val_category_iou"]
+    with log.open("w", newline="") as handle:  # as written before the column existed
+        writer = csv.DictWriter(handle, fieldnames=old_columns, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    resumed = Trainer(data, _config(2), tmp_path / "old")
+    resumed.resume()
+    resumed.run()
+    rewritten = list(csv.DictReader(log.open()))
+    assert [int(r["epoch"]) for r in rewritten] == [1, 2]
+    assert all(r["val_category_iou"] not in ("", None) for r in rewritten)

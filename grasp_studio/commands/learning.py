@@ -32,6 +32,7 @@ def train(
     resume: bool = False,
     limit_models: int = 0,
     copies_per_epoch: int = 8,
+    balance_categories: bool = False,
     shrink: float = 0.2,
     ema_decay: float = 0.998,
     dropout: float = 0.0,
@@ -57,6 +58,8 @@ def train(
         resume: Continue from OUT.state.pt.
         limit_models: Use only the first N models of each category (0: all); for quick checks.
         copies_per_epoch: Augmented copies of each model per epoch (8: the paper's epoch size).
+        balance_categories: Draw every category equally often and keep the checkpoint with the
+            best validation category mean (the evaluation's score) instead of the object mean.
         shrink: Arbitrary-yaw copies also scale the shorter axes by factors from [1-shrink, 1].
         ema_decay: Per-step decay of the weight average that is validated and saved (0: the
             trained weights, as in the paper).
@@ -84,6 +87,7 @@ def train(
         device=device,
         precision=precision,
         copies_per_epoch=copies_per_epoch,
+        balance_categories=balance_categories,
         shrink=shrink,
         ema_decay=ema_decay,
         dropout=dropout,
@@ -108,6 +112,7 @@ def train(
         bar.set_postfix(
             loss=f"{record.train_loss:.4f}",
             val_iou=f"{record.val_iou:.3f}",
+            val_category_iou=f"{record.val_category_iou:.3f}",
             lr=f"{record.learning_rate:.1e}",
             s=f"{record.seconds:.0f}",
         )
