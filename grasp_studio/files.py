@@ -40,6 +40,10 @@ def atomic_write(path: str | Path, write: Callable[[Path], object]) -> Path:
             mode = os.fstat(file.fileno()).st_mode & 0o777
         write(temporary)
         os.chmod(temporary, mode)
+        # Flushed to disk before the rename: otherwise a power cut can persist the rename but
+        # not the content, leaving an empty file where the old labels were.
+        with open(temporary, "rb") as file:
+            os.fsync(file.fileno())
         os.replace(temporary, path)
     except BaseException:
         temporary.unlink(missing_ok=True)
