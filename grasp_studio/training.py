@@ -45,6 +45,7 @@ from grasp_studio.checkpoints import (
 )
 from grasp_studio.dataset import GraspDataset, Split, augment, split_by_model
 from grasp_studio.errors import GraspStudioError
+from grasp_studio.evaluation import mean_over_categories
 from grasp_studio.files import atomic_write
 from grasp_studio.networks import ARCHITECTURES, MAX_LEVELS, Architecture, GraspNet, build_network
 from grasp_studio.predict import Precision, resolve_device, use_bf16
@@ -261,7 +262,7 @@ def warmed_up_average(decay: float) -> Callable[..., None]:
 
 def _fixed_validation_set(
     data: GraspDataset, seed: int, yaw_probability: float, shrink: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
     """Validation models as they are, plus one seeded augmented copy of each (fixed per run).
 
     Returns:
@@ -275,13 +276,7 @@ def _fixed_validation_set(
     ]
     occupancy.append(np.stack([c[0] for c in copies]))
     graspable.append(np.stack([c[1] for c in copies]))
-    categories = np.asarray(data.categories * 2)
-    return np.concatenate(occupancy), np.concatenate(graspable), categories
-
-
-def _category_mean(values: np.ndarray, categories: np.ndarray) -> float:
-    """Mean over categories of the per-category mean of ``values``."""
-    return float(np.mean([values[categories == c].mean() for c in np.unique(categories)]))
+    return np.concatenate(occupancy), np.concatenate(graspable), data.categories * 2
 
 
 def epoch_samples(
@@ -295,8 +290,8 @@ def epoch_samples(
 
     ``len(categories) * copies`` samples either way. By default each model appears ``copies``
     times, and with 8 copies each of the paper's 8 symmetries once. Balanced, every category
-    gets an equal share of the samples, filled by drawing its models at random (with
-    replacement once a share is larger than the category), each with a random symmetry.
+    gets an equal share of the samples, filled by whole passes over its models and a remainder
+    drawn at random without replacement, each sample with a random symmetry.
     """
     n_samples = len(categories) * copies
     if not balance_categories:
@@ -592,7 +587,7 @@ class Trainer:
         return (
             float(np.sum(losses) / len(self.val_occupancy)),
             float(per_object.mean()),
-            _category_mean(per_object, self.val_categories),
+            mean_over_categories(per_object, self.val_categories)[0],
         )
 
     def _append_log(self, record: EpochRecord) -> None:
