@@ -466,6 +466,12 @@ class Trainer:
             raise TrainingStateError(
                 f"{path}: damaged training state ({first_line(error)})"
             ) from None
+        log = self.paths["log"]
+        if log.is_file():
+            with log.open(newline="") as handle:
+                header = next(csv.reader(handle), None)
+            if header != list(LOG_FIELDS):  # an older version's columns: rewrite from history
+                self._write_log(self.history, append=False)
 
     def _check_same_run(self, path: Path, state: dict[str, Any]) -> None:
         """Refuse a state of another network, seed, data or split.
@@ -590,18 +596,16 @@ class Trainer:
             mean_over_categories(per_object, self.val_categories)[0],
         )
 
-    def _append_log(self, record: EpochRecord) -> None:
-        path = self.paths["log"]
-        new = not path.exists() or self.epoch == 1
-        if not new:
-            with path.open(newline="") as handle:
-                # A log of an older version has other columns: rewrite it from the history.
-                new = next(csv.reader(handle), None) != list(LOG_FIELDS)
-        with path.open("w" if new else "a", newline="") as handle:
+    def _write_log(self, records: list[EpochRecord], *, append: bool) -> None:
+        with self.paths["log"].open("a" if append else "w", newline="") as handle:
             writer = csv.DictWriter(handle, fieldnames=LOG_FIELDS)
-            if new:
+            if not append:
                 writer.writeheader()
-            writer.writerows(asdict(r) for r in (self.history if new else [record]))
+            writer.writerows(asdict(r) for r in records)
+
+    def _append_log(self, record: EpochRecord) -> None:
+        append = self.paths["log"].exists() and self.epoch > 1
+        self._write_log([record], append=append)
 
     def run(self) -> CheckpointInfo:
         """Train up to ``config.epochs``; Ctrl-C stops after saving a usable checkpoint."""

@@ -27,7 +27,7 @@ def label_share_and_height(occupancy: np.ndarray, graspable: np.ndarray) -> tupl
     """(graspable / occupied voxels, mean label height in [0, 1]) of one model.
 
     Raises:
-        ValueError: a model with no occupied or no graspable voxel.
+        ValueError: a model with no graspable voxel (its occupied voxels hold the labels).
     """
     if not graspable.any():
         raise ValueError("model has no graspable voxel")
