@@ -107,6 +107,9 @@ class TrainConfig:
             validation category mean instead of the mean over objects. The developer data
             has 136 chairs but 40 guitars and 40 lamps, so by default the rare categories
             count for a tenth of the samples each but a fifth of the score.
+        weight_decay: Decoupled weight decay (as in AdamW): after each step every convolution
+            weight is multiplied by ``1 - learning_rate * weight_decay``; biases and
+            batch-norm parameters are left alone (0: none, as in the paper).
         device: ``auto``, ``cpu`` or ``cuda``.
         precision: ``auto`` (bf16 where the hardware has it), ``fp32`` or ``bf16``.
         threads: CPU threads for torch (0: all cores).
@@ -132,6 +135,7 @@ class TrainConfig:
     init_from: str = ""
     copies_per_epoch: int = 8
     balance_categories: bool = False
+    weight_decay: float = 0.0
     device: str = "auto"
     precision: str = "auto"
     threads: int = 0
@@ -161,6 +165,7 @@ class TrainConfig:
             ("ema_decay", 0 <= self.ema_decay < 1, "in [0, 1)"),
             ("loss", self.loss in get_args(Loss), f"one of {get_args(Loss)}"),
             ("copies_per_epoch", self.copies_per_epoch >= 1, "at least 1"),
+            ("weight_decay", 0 <= self.weight_decay < 1, "in [0, 1)"),
             ("precision", self.precision in get_args(Precision), f"one of {get_args(Precision)}"),
             ("threads", self.threads >= 0, "at least 0"),
             ("max_minutes", self.max_minutes >= 0, "at least 0"),
@@ -361,6 +366,9 @@ class Trainer:
         self.optimizer = torch.optim.RMSprop(
             self.model.parameters(), lr=config.learning_rate, alpha=config.rho
         )
+        # RMSprop's own weight_decay is an L2 term in the gradient, which the adaptive
+        # step size rescales away; decoupled decay shrinks the weights directly.
+        self.decayed_weights = [p for p in self.model.parameters() if p.ndim > 1]
         self.scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
             self.optimizer,
             mode="min",
@@ -570,6 +578,11 @@ class Trainer:
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer.step()
+            if self.config.weight_decay > 0:
+                keep = 1.0 - self.optimizer.param_groups[0]["lr"] * self.config.weight_decay
+                with torch.no_grad():
+                    for weight in self.decayed_weights:
+                        weight.mul_(keep)
             if self.average is not None:
                 self.average.update_parameters(self.model)
             losses.append(float(loss.detach()))

@@ -146,6 +146,7 @@ def test_damaged_state_is_one_line_naming_the_file(tiny_dataset_zip: Path, tmp_p
         ("levels", 0),
         ("levels", 6),  # the 32³ grid halves five times
         ("decay", 1.0),
+        ("weight_decay", -0.1),
         ("loss", "focal"),
         ("device", "gpu"),
     ],
@@ -264,3 +265,20 @@ def test_resumed_log_of_an_older_version_is_rewritten_with_every_column(
     rewritten = list(csv.DictReader(log.open()))
     assert [int(r["epoch"]) for r in rewritten] == [1, 2]
     assert all(r["val_category_iou"] not in ("", None) for r in rewritten)
+
+
+def test_weight_decay_shrinks_convolution_weights_only(
+    tiny_dataset_zip: Path, tmp_path: Path
+) -> None:
+    data = load_dataset(tiny_dataset_zip)
+    trainer = Trainer(data, _config(1, weight_decay=0.5, dropout=0.0), tmp_path / "decay")
+    # A loss with zero gradient makes RMSprop's own step zero: only the decay moves weights.
+    trainer.loss_fn = lambda logits, target: (logits * 0.0).sum()  # type: ignore[method-assign]
+    before = {name: p.detach().clone() for name, p in trainer.model.named_parameters()}
+    trainer.train_epoch()
+    steps = trainer.optimizer.state[next(iter(trainer.model.parameters()))]["step"]
+    keep = (1.0 - 1e-3 * 0.5) ** float(steps)
+    assert float(steps) >= 1
+    for name, parameter in trainer.model.named_parameters():
+        expected = before[name] * (keep if parameter.ndim > 1 else 1.0)
+        torch.testing.assert_close(parameter.detach(), expected, rtol=1e-5, atol=1e-7)

@@ -33,6 +33,7 @@ def train(
     limit_models: int = 0,
     copies_per_epoch: int = 8,
     balance_categories: bool = False,
+    weight_decay: float = 0.0,
     shrink: float = 0.2,
     ema_decay: float = 0.998,
     dropout: float = 0.0,
@@ -60,6 +61,8 @@ def train(
         copies_per_epoch: Augmented copies of each model per epoch (8: the paper's epoch size).
         balance_categories: Draw every category equally often and keep the checkpoint with the
             best validation category mean (the evaluation's score) instead of the object mean.
+        weight_decay: Decoupled weight decay of the convolution weights (AdamW style: each
+            step scales them by 1 - learning rate * weight_decay; 0: none, as the paper).
         shrink: Arbitrary-yaw copies also scale the shorter axes by factors from [1-shrink, 1].
         ema_decay: Per-step decay of the weight average that is validated and saved (0: the
             trained weights, as in the paper).
@@ -88,6 +91,7 @@ def train(
         precision=precision,
         copies_per_epoch=copies_per_epoch,
         balance_categories=balance_categories,
+        weight_decay=weight_decay,
         shrink=shrink,
         ema_decay=ema_decay,
         dropout=dropout,
