@@ -2,12 +2,15 @@
 
 One studio and one page for the whole module (starting Chromium and loading the page is the
 slow part); the tests run in order: connect and render, paint, switch network, run a grasp,
-then the README screenshot ``docs/studio.png``.
+then a screenshot of the plan. ``GRASP_STUDIO_SCREENSHOT=docs/studio.png python -m pytest
+tests/test_browser_studio.py`` writes it as the README's image; without it the screenshot goes
+to a temporary folder, so a test run leaves the tree clean.
 """
 
 from __future__ import annotations
 
 import io
+import os
 import shutil
 import time
 from collections.abc import Callable, Iterator
@@ -30,7 +33,6 @@ pytestmark = pytest.mark.browser
 
 REPO = Path(__file__).resolve().parents[1]
 CHECKPOINTS = REPO / "checkpoints"
-SCREENSHOT = REPO / "docs" / "studio.png"
 VIEWPORT = {"width": 1100, "height": 700}
 
 
@@ -227,7 +229,7 @@ def test_run_grasp_ends_with_a_moving_replay(browser: tuple[object, ClientView])
     assert outcome.startswith(f"{expected}{len(replay)} frames"), outcome
 
 
-def test_readme_screenshot(browser: tuple[object, ClientView]) -> None:
+def test_readme_screenshot(browser: tuple[object, ClientView], tmp_path: Path) -> None:
     page, view = browser
     view.gui.show_replay.value = False  # back to the plan: overlay, clusters, fans, gripper
     view.gui.speed.value = "1×"
@@ -239,10 +241,11 @@ def test_readme_screenshot(browser: tuple[object, ClientView]) -> None:
     page.get_by_role("tab", name="Predict").click()
     close_toasts(page)
     time.sleep(1.5)  # let SwiftShader draw a few frames of the restored scene
-    SCREENSHOT.parent.mkdir(exist_ok=True)
-    temporary = SCREENSHOT.with_suffix(".tmp.png")
+    screenshot = Path(os.environ.get("GRASP_STUDIO_SCREENSHOT", tmp_path / "studio.png"))
+    screenshot.parent.mkdir(parents=True, exist_ok=True)
+    temporary = screenshot.with_suffix(".tmp.png")  # a failed run keeps the old image whole
     page.screenshot(path=str(temporary))
-    temporary.replace(SCREENSHOT)
+    temporary.replace(screenshot)
     pixels = canvas_pixels(page)
-    assert SCREENSHOT.stat().st_size > 50_000
+    assert screenshot.stat().st_size > 50_000
     assert len(np.unique(pixels.reshape(-1, 3), axis=0)) > 1000  # not a blank page
