@@ -9,8 +9,10 @@ meet on both sides of the split.
 Two additions to the paper, both switchable in :class:`TrainConfig`: the validated and saved
 weights are an exponential moving average of the trained ones (``ema_decay``; the raw weights
 swung by up to 0.08 validation IoU from one epoch to the next), and the ``shrink`` augmentation.
-Two more, off by default: a soft-Dice term beside the cross-entropy (``loss="bce+dice"``), and
-starting from a trained checkpoint's weights (``init_from``; its split must be this run's).
+More, off by default: a soft-Dice term beside the cross-entropy (``loss="bce+dice"``),
+starting from a trained checkpoint's weights (``init_from``; its split must be this run's),
+equal shares per category (``balance_categories``) and decoupled weight decay
+(``weight_decay``).
 
 Files written for ``out = checkpoints/NAME``:
 

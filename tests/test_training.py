@@ -1,6 +1,6 @@
 """The training loop's additions to the paper's recipe: the weight average and its resume,
-the Dice term, category balancing, and starting from a checkpoint; the settings and states it
-refuses."""
+the Dice term, category balancing, weight decay and starting from a checkpoint; the settings
+and states it refuses."""
 
 from __future__ import annotations
 
