@@ -271,13 +271,13 @@ def test_weight_decay_shrinks_convolution_weights_only(
     tiny_dataset_zip: Path, tmp_path: Path
 ) -> None:
     data = load_dataset(tiny_dataset_zip)
-    trainer = Trainer(data, _config(1, weight_decay=0.5, dropout=0.0), tmp_path / "decay")
+    trainer = Trainer(data, _config(1, weight_decay=0.5), tmp_path / "decay")
     # A loss with zero gradient makes RMSprop's own step zero: only the decay moves weights.
     trainer.loss_fn = lambda logits, target: (logits * 0.0).sum()  # type: ignore[method-assign]
     before = {name: p.detach().clone() for name, p in trainer.model.named_parameters()}
     trainer.train_epoch()
     steps = trainer.optimizer.state[next(iter(trainer.model.parameters()))]["step"]
-    keep = (1.0 - 1e-3 * 0.5) ** float(steps)
+    keep = (1.0 - trainer.config.learning_rate * 0.5) ** float(steps)
     assert float(steps) >= 1
     for name, parameter in trainer.model.named_parameters():
         expected = before[name] * (keep if parameter.ndim > 1 else 1.0)
