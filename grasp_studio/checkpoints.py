@@ -44,6 +44,8 @@ class CheckpointInfo:
             ``encdec``.
         base_width: Channels of the first stage.
         levels: Number of down-sampling stages.
+        coordinate_channels: Whether the network takes height and radius as extra inputs
+            (see :mod:`grasp_studio.networks`); False in files written before it existed.
         split: The model split (see :class:`grasp_studio.dataset.Split`), or None.
         data_sha256: Hash of the training data.
         data_source: Path the training data was read from.
@@ -56,6 +58,7 @@ class CheckpointInfo:
     architecture: Architecture
     base_width: int
     levels: int
+    coordinate_channels: bool = False
     split: dict[str, Any] | None = None
     data_sha256: str = ""
     data_source: str = ""
@@ -85,7 +88,10 @@ class CheckpointInfo:
         fields = {k: v for k, v in data.items() if k in known}
         for name, value in fields.items():
             # bool is an int to Python, but `"levels": true` is damage, not a depth.
-            if isinstance(value, bool) or not isinstance(value, _FIELD_TYPES[name]):
+            expected = _FIELD_TYPES[name]
+            if (isinstance(value, bool) and bool not in expected) or not isinstance(
+                value, expected
+            ):
                 raise ValueError(f"{name} is {type(value).__name__} {value!r}")
         info = cls(**fields)
         if info.architecture not in ARCHITECTURES:
@@ -109,6 +115,7 @@ _FIELD_TYPES: dict[str, tuple[type, ...]] = {
     "architecture": (str,),
     "base_width": (int,),
     "levels": (int,),
+    "coordinate_channels": (bool,),
     "split": (dict, type(None)),
     "data_sha256": (str,),
     "data_source": (str,),
@@ -165,12 +172,18 @@ def load_checkpoint(
     except (SafetensorError, OSError, ValueError) as error:
         raise CheckpointError(f"{path}: corrupt or truncated weights ({error})") from None
     try:
-        model = build_network(info.architecture, base_width=info.base_width, levels=info.levels)
+        model = build_network(
+            info.architecture,
+            base_width=info.base_width,
+            levels=info.levels,
+            coordinate_channels=info.coordinate_channels,
+        )
         model.load_state_dict(tensors, strict=True)
     except (RuntimeError, ValueError, TypeError) as error:
+        inputs = " with coordinate channels" if info.coordinate_channels else ""
         raise CheckpointError(
             f"{path}: weights do not match a {info.architecture} network of width "
-            f"{info.base_width} and {info.levels} levels ({first_line(error)})"
+            f"{info.base_width} and {info.levels} levels{inputs} ({first_line(error)})"
         ) from None
     model.to(device).eval()
     return model, info

@@ -9,7 +9,13 @@ about size:
 * decoder: per stage, 2× up-sampling (transposed conv) and a block;
 * head: 1×1×1 conv (+ sigmoid, applied by :meth:`GraspNet.probabilities`);
 * optional channel dropout after the bottleneck, "at the end of the contracting path" as in the
-  original U-Net (Ronneberger et al. 2015); it has no weights, so checkpoints load either way.
+  original U-Net (Ronneberger et al. 2015); it has no weights, so checkpoints load either way;
+* optional coordinate channels (``coordinate_channels``, off by default): the height and the
+  distance from the grid's vertical centre line are appended to the occupancy as two more
+  input channels (CoordConv, Liu et al. 2018). The labels depend on where a part sits (a
+  chair's top rail, a lamp's lower-middle stem), which a convolution otherwise only learns from
+  the zero padding at the borders. Both are unchanged by the top-view symmetries and by any
+  yaw, so the augmentation stays valid.
 
 The differences, as in the paper:
 
@@ -42,6 +48,26 @@ DEFAULT_LEVELS = 3
 # Each level halves the grid: the training grid (32³) admits five, down to 1³.
 MAX_LEVELS = GRID_RESOLUTION.bit_length() - 1
 PRIOR_LOGIT = -5.8  # logit of 0.003
+COORDINATE_CHANNELS = 2  # height, distance from the vertical centre line
+
+
+def grid_coordinates(occupancy: torch.Tensor) -> torch.Tensor:
+    """The two coordinate channels (B, 2, X, Y, Z) for a batch of grids (B, 1, X, Y, Z).
+
+    Channel 0 is the height, from -1 (lowest slice, z index 0) to 1 (top slice); channel 1 the
+    distance from the vertical line through the grid's centre, 0 there and 1 at the corners.
+    The centre is the grid's geometric centre ((R - 1) / 2), about which the top-view
+    symmetries turn the grid, so channel 1 is exactly invariant under them.
+    """
+    *_, size_x, size_y, size_z = occupancy.shape
+    options = {"device": occupancy.device, "dtype": occupancy.dtype}
+    x = torch.linspace(-1.0, 1.0, size_x, **options)[:, None, None]
+    y = torch.linspace(-1.0, 1.0, size_y, **options)[None, :, None]
+    height = torch.linspace(-1.0, 1.0, size_z, **options)[None, None, :]
+    radius = torch.sqrt((x**2 + y**2) / 2.0)
+    shape = (size_x, size_y, size_z)
+    channels = torch.stack([height.expand(shape), radius.expand(shape)])
+    return channels.expand(occupancy.shape[0], -1, -1, -1, -1)
 
 
 def _conv_bn_relu(in_channels: int, out_channels: int) -> nn.Sequential:
@@ -126,6 +152,7 @@ class GraspNet(nn.Module):
         base_width: int = DEFAULT_BASE_WIDTH,
         levels: int = DEFAULT_LEVELS,
         dropout: float = 0.0,
+        coordinate_channels: bool = False,
     ):
         super().__init__()
         if base_width < 1 or levels < 1:
@@ -134,9 +161,10 @@ class GraspNet(nn.Module):
             raise GraspStudioError(f"dropout must be in [0, 1), got {dropout}")
         self.base_width = base_width
         self.levels = levels
+        self.coordinate_channels = coordinate_channels
         widths = [base_width * 2**i for i in range(levels + 1)]
         self.encoder = nn.ModuleList()
-        in_channels = 1
+        in_channels = 1 + (COORDINATE_CHANNELS if coordinate_channels else 0)
         for width in widths[:-1]:
             self.encoder.append(self.block(in_channels, width))
             in_channels = width
@@ -161,6 +189,8 @@ class GraspNet(nn.Module):
         """Graspable logits (B, 1, R, R, R) for occupancy (B, 1, R, R, R)."""
         skips = []
         x = occupancy
+        if self.coordinate_channels:
+            x = torch.cat([occupancy, grid_coordinates(occupancy)], dim=1)
         for stage in self.encoder:
             x = stage(x)
             skips.append(x)
@@ -231,8 +261,10 @@ def build_network(
     base_width: int = DEFAULT_BASE_WIDTH,
     levels: int = DEFAULT_LEVELS,
     dropout: float = 0.0,
+    coordinate_channels: bool = False,
 ) -> GraspNet:
-    """Construct one of the networks by name (``dropout``: after the bottleneck).
+    """Construct one of the networks by name (``dropout``: after the bottleneck;
+    ``coordinate_channels``: height and radius as extra inputs, see the module docstring).
 
     Raises:
         GraspStudioError: for an unknown architecture name, non-positive widths or levels, or a
@@ -242,7 +274,12 @@ def build_network(
         raise GraspStudioError(
             f"unknown architecture {architecture!r}; choose one of {ARCHITECTURES}"
         )
-    return NETWORKS[architecture](base_width=base_width, levels=levels, dropout=dropout)
+    return NETWORKS[architecture](
+        base_width=base_width,
+        levels=levels,
+        dropout=dropout,
+        coordinate_channels=coordinate_channels,
+    )
 
 
 def count_parameters(model: nn.Module) -> int:

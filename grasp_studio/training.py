@@ -67,7 +67,15 @@ LOG_FIELDS = (
 
 # Settings a resumed run must share with the saved state: the network's shape (and dropout),
 # and the seed, which picks the split and the fixed validation copies.
-RESUME_FIELDS = ("architecture", "base_width", "levels", "dropout", "seed", "balance_categories")
+RESUME_FIELDS = (
+    "architecture",
+    "base_width",
+    "levels",
+    "coordinate_channels",
+    "dropout",
+    "seed",
+    "balance_categories",
+)
 
 
 class TrainingStateError(CheckpointError):
@@ -89,6 +97,9 @@ class TrainConfig:
         rho: RMSprop smoothing constant (paper: 0.9).
         base_width: Channels of the first stage.
         levels: Down-sampling stages.
+        coordinate_channels: Give the network the height and the distance from the grid's
+            vertical centre line as two more input channels (see :mod:`grasp_studio.networks`;
+            off: the occupancy alone, as in the paper).
         dropout: Channel dropout after the bottleneck (0: none, as the paper describes).
         seed: Seeds the split, the augmentation and the weights.
         yaw_probability: Chance of an arbitrary-yaw augmentation per sample.
@@ -128,6 +139,7 @@ class TrainConfig:
     rho: float = 0.9
     base_width: int = 16
     levels: int = 3
+    coordinate_channels: bool = False
     dropout: float = 0.0
     seed: int = 0
     yaw_probability: float = 0.5
@@ -353,6 +365,7 @@ class Trainer:
             base_width=config.base_width,
             levels=config.levels,
             dropout=config.dropout,
+            coordinate_channels=config.coordinate_channels,
         )
         if config.init_from:
             self._load_initial_weights(Path(config.init_from))
@@ -402,8 +415,9 @@ class Trainer:
             CheckpointError: unreadable checkpoint, another network, other data or split.
         """
         model, info = load_checkpoint(path)
-        ours = (self.config.architecture, self.config.base_width, self.config.levels)
-        theirs = (info.architecture, info.base_width, info.levels)
+        config = self.config
+        ours = (config.architecture, config.base_width, config.levels, config.coordinate_channels)
+        theirs = (info.architecture, info.base_width, info.levels, info.coordinate_channels)
         if theirs != ours:
             raise CheckpointError(f"{path} holds a {theirs} network; this run trains {ours}")
         if info.data_sha256 != self.data.sha256 or info.split != self.split.to_dict():
@@ -529,6 +543,7 @@ class Trainer:
             architecture=self.config.architecture,
             base_width=self.config.base_width,
             levels=self.config.levels,
+            coordinate_channels=self.config.coordinate_channels,
             split=self.split.to_dict(),
             data_sha256=self.data.sha256,
             data_source=Path(self.data.source).name,

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from grasp_studio.dataset import dihedral_transform
 from grasp_studio.networks import (
     ARCHITECTURES,
     EncoderDecoder,
@@ -13,6 +14,7 @@ from grasp_studio.networks import (
     UNet,
     build_network,
     count_parameters,
+    grid_coordinates,
 )
 from tests.conftest import make_rod_model
 
@@ -35,6 +37,32 @@ def test_output_shape_and_parameter_count(architecture: str) -> None:
     assert out.shape == (2, 1, 32, 32, 32)
     assert probabilities.min() >= 0 and probabilities.max() <= 1
     assert count_parameters(model) == EXPECTED_PARAMETERS[architecture]
+
+
+def test_coordinate_channels_widen_only_the_first_convolution() -> None:
+    plain = build_network("resunet-pre")
+    with_coordinates = build_network("resunet-pre", coordinate_channels=True)
+    # Two more input channels: 2 × 27 weights per filter of the first convolution and 2 per
+    # filter of the first unit's 1×1×1 projection shortcut (16 filters each), plus a scale and
+    # a shift each in the batch norm that pre-activates the input.
+    extra = 16 * (2 * 27 + 2) + 2 * 2
+    assert count_parameters(with_coordinates) - count_parameters(plain) == extra
+    with_coordinates.eval()
+    with torch.no_grad():
+        out = with_coordinates(torch.zeros(3, 1, 16, 16, 16))
+    assert out.shape == (3, 1, 16, 16, 16)
+
+
+def test_coordinate_channels_are_height_and_radius_unchanged_by_the_symmetries() -> None:
+    channels = grid_coordinates(torch.zeros(2, 1, 32, 32, 32))
+    assert channels.shape == (2, 2, 32, 32, 32)
+    height, radius = channels[0, 0].numpy(), channels[0, 1].numpy()
+    assert height[5, 9, 0] == -1 and height[20, 3, 31] == 1  # the last axis is z
+    assert radius.min() > 0 and np.isclose(radius.max(), 1.0)  # centre 15.5 is no voxel
+    assert np.isclose(radius[0, 0, 7], radius[31, 31, 12])
+    for element in range(8):
+        for channel in (height, radius):
+            assert np.allclose(dihedral_transform(channel, element), channel)
 
 
 def test_skip_connections_are_what_distinguishes_them() -> None:

@@ -98,6 +98,7 @@ def test_resume_refuses_another_network_seed_data_or_split(
         "architecture 'unet'": Trainer(data, _config(2, architecture="encdec"), out),
         "dropout 0.0": Trainer(data, _config(2, dropout=0.5), out),
         "balance_categories False": Trainer(data, _config(2, balance_categories=True), out),
+        "coordinate_channels False": Trainer(data, _config(2, coordinate_channels=True), out),
     }
     for reason, trainer in refusals.items():
         with pytest.raises(TrainingStateError, match=reason) as refused:

@@ -24,6 +24,7 @@ def train(
     batch_size: int = 16,
     learning_rate: float = 1e-3,
     base_width: int = 16,
+    coordinate_channels: bool = False,
     seed: int = 0,
     device: str = "auto",
     precision: Literal["auto", "fp32", "bf16"] = "auto",
@@ -51,6 +52,8 @@ def train(
         batch_size: Samples per step (paper: 16).
         learning_rate: Starting learning rate (paper: 1e-3).
         base_width: Channels of the first stage.
+        coordinate_channels: Also feed the network each voxel's height and distance from the
+            grid's vertical centre line (off: the occupancy alone, as in the paper).
         seed: Split, augmentation and initialisation seed.
         device: auto, cpu or cuda.
         precision: auto uses bf16 autocast where the hardware supports it.
@@ -86,6 +89,7 @@ def train(
         batch_size=batch_size,
         learning_rate=learning_rate,
         base_width=base_width,
+        coordinate_channels=coordinate_channels,
         seed=seed,
         device=device,
         precision=precision,
