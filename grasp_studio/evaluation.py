@@ -3,6 +3,12 @@
 As in the paper, IoU is computed per object and then averaged: first within each category,
 then over categories (so that the 40 guitars weigh as much as the 136 chairs). An object whose
 prediction and label are both empty scores 1 (nothing to find, nothing found).
+
+Two other averages are reported beside it, because papers differ on which they quote: the mean
+over objects (ShapeNet part segmentation's "instance" mean) and the pooled IoU, one
+intersection over one union summed over every voxel of every object (what a running IoU
+metric computed over batches during training reports). The pooled figure weighs an object by
+the size of its graspable part, so large, easy parts (chair rails) count most.
 """
 
 from __future__ import annotations
@@ -46,6 +52,8 @@ class EvaluationResult:
         masked_per_category: Per category, restricted to occupied voxels.
         n_models: Number of models evaluated.
         per_object: IoU per model (unmasked).
+        object_mean_iou: Mean over objects, every model weighing the same.
+        pooled_iou: Intersection over union summed over all voxels of all models.
     """
 
     mean_iou: float
@@ -54,6 +62,8 @@ class EvaluationResult:
     masked_per_category: dict[str, float]
     n_models: int
     per_object: np.ndarray
+    object_mean_iou: float
+    pooled_iou: float
 
     def to_json(self) -> dict[str, object]:
         """The ``eval --json`` object."""
@@ -63,6 +73,8 @@ class EvaluationResult:
             "masked_mean_iou": self.masked_mean_iou,
             "masked_per_category": self.masked_per_category,
             "n_models": self.n_models,
+            "object_mean_iou": self.object_mean_iou,
+            "pooled_iou": self.pooled_iou,
         }
 
 
@@ -78,6 +90,8 @@ def evaluate_probabilities(
     masked = iou_per_object(predicted & dataset.occupancy, dataset.graspable)
     mean_iou, per_category = mean_over_categories(per_object, dataset.categories)
     masked_mean, masked_per_category = mean_over_categories(masked, dataset.categories)
+    union = int((predicted | dataset.graspable).sum())
+    pooled = int((predicted & dataset.graspable).sum()) / union if union else 1.0
     return EvaluationResult(
         mean_iou=mean_iou,
         per_category=per_category,
@@ -85,6 +99,8 @@ def evaluate_probabilities(
         masked_per_category=masked_per_category,
         n_models=len(dataset),
         per_object=per_object,
+        object_mean_iou=float(per_object.mean()),
+        pooled_iou=pooled,
     )
 
 

@@ -39,3 +39,20 @@ def test_masked_iou_ignores_predictions_outside_the_object() -> None:
     assert result.mean_iou == pytest.approx(0.5)
     assert result.masked_mean_iou == pytest.approx(1.0)
     assert set(result.to_json()) >= {"mean_iou", "per_category", "masked_mean_iou", "n_models"}
+
+
+def test_object_mean_and_pooled_iou_weigh_objects_differently() -> None:
+    occupancy = np.ones((3, 4, 4, 4), dtype=bool)
+    graspable = np.zeros_like(occupancy)
+    probabilities = np.zeros((3, 4, 4, 4), dtype=np.float32)
+    graspable[0, :2] = True  # a large part (32 voxels), found whole: IoU 1
+    probabilities[0, :2] = 0.9
+    graspable[1, 0, 0, 0] = True  # a one-voxel part, missed: IoU 0
+    graspable[2, 0, 0, :2] = True  # two voxels, one of them found: IoU 1/2
+    probabilities[2, 0, 0, 0] = 0.9
+    data = GraspDataset(occupancy, graspable, ("a", "b", "b"), "memory", "0")
+    result = evaluate_probabilities(probabilities, data)
+    assert result.mean_iou == pytest.approx(0.625)  # categories a: 1, b: 1/4
+    assert result.object_mean_iou == pytest.approx(0.5)  # (1 + 0 + 1/2) / 3
+    assert result.pooled_iou == pytest.approx(33 / 35)  # intersections 32 + 1, unions 32 + 1 + 2
+    assert result.to_json()["pooled_iou"] == result.pooled_iou

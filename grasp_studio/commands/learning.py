@@ -200,3 +200,7 @@ def eval_(
     for name, value in result.per_category.items():
         print(f"{name:<12}{value:>8.3f}{result.masked_per_category[name]:>9.3f}")
     print(f"{'mean':<12}{result.mean_iou:>8.3f}{result.masked_mean_iou:>9.3f}")
+    print(
+        f"other averages: over objects {result.object_mean_iou:.3f}, "
+        f"pooled over voxels {result.pooled_iou:.3f}"
+    )
