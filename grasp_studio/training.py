@@ -11,8 +11,9 @@ weights are an exponential moving average of the trained ones (``ema_decay``; th
 swung by up to 0.08 validation IoU from one epoch to the next), and the ``shrink`` augmentation.
 More, off by default: a soft-Dice term beside the cross-entropy (``loss="bce+dice"``),
 starting from a trained checkpoint's weights (``init_from``; its split must be this run's),
-equal shares per category (``balance_categories``) and decoupled weight decay
-(``weight_decay``).
+equal shares per category (``balance_categories``), decoupled weight decay
+(``weight_decay``) and two coordinate input channels (``coordinate_channels``, a network
+setting recorded in the checkpoint).
 
 Files written for ``out = checkpoints/NAME``:
 
