@@ -102,7 +102,10 @@ class TrainConfig:
             vertical centre line as two more input channels (see :mod:`grasp_studio.networks`;
             off: the occupancy alone, as in the paper).
         dropout: Channel dropout after the bottleneck (0: none, as the paper describes).
-        seed: Seeds the split, the augmentation and the weights.
+        seed: Seeds the split (unless ``split_seed`` is set), the augmentation and the weights.
+        split_seed: Seeds the train/val/test split instead of ``seed`` (None: ``seed``). With
+            it a recipe can be rerun on the same split with other weights and augmentation,
+            to measure how much a rerun alone moves the IoU.
         yaw_probability: Chance of an arbitrary-yaw augmentation per sample.
         shrink: With the yaw, the shorter axes are scaled by factors from ``[1 - shrink, 1]``.
         ema_decay: Per-step decay of the weight average that is validated and saved, after a
@@ -143,6 +146,7 @@ class TrainConfig:
     coordinate_channels: bool = False
     dropout: float = 0.0
     seed: int = 0
+    split_seed: int | None = None
     yaw_probability: float = 0.5
     shrink: float = 0.2
     ema_decay: float = 0.998
@@ -175,6 +179,7 @@ class TrainConfig:
             ("base_width", self.base_width >= 1, "at least 1"),
             ("levels", 1 <= self.levels <= MAX_LEVELS, f"in [1, {MAX_LEVELS}]"),
             ("dropout", 0 <= self.dropout < 1, "in [0, 1)"),
+            ("split_seed", self.split_seed is None or self.split_seed >= 0, "None or >= 0"),
             ("yaw_probability", 0 <= self.yaw_probability <= 1, "in [0, 1]"),
             ("shrink", 0 <= self.shrink < 1, "in [0, 1)"),
             ("ema_decay", 0 <= self.ema_decay < 1, "in [0, 1)"),
@@ -354,7 +359,8 @@ class Trainer:
         self.data = data
         self.config = config
         self.paths = output_paths(out)
-        self.split = split or split_by_model(data.categories, seed=config.seed)
+        split_seed = config.seed if config.split_seed is None else config.split_seed
+        self.split = split or split_by_model(data.categories, seed=split_seed)
         self.progress = progress
         if config.threads > 0:
             torch.set_num_threads(config.threads)

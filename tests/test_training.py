@@ -148,6 +148,7 @@ def test_damaged_state_is_one_line_naming_the_file(tiny_dataset_zip: Path, tmp_p
         ("levels", 6),  # the 32³ grid halves five times
         ("decay", 1.0),
         ("weight_decay", -0.1),
+        ("split_seed", -1),
         ("loss", "focal"),
         ("device", "gpu"),
     ],
@@ -283,3 +284,16 @@ def test_weight_decay_shrinks_convolution_weights_only(
     for name, parameter in trainer.model.named_parameters():
         expected = before[name] * (keep if parameter.ndim > 1 else 1.0)
         torch.testing.assert_close(parameter.detach(), expected, rtol=1e-5, atol=1e-7)
+
+
+def test_split_seed_keeps_the_split_while_the_seed_changes_the_weights(
+    tiny_dataset_zip: Path, tmp_path: Path
+) -> None:
+    data = load_dataset(tiny_dataset_zip)
+    first = Trainer(data, _config(1), tmp_path / "a")
+    rerun = Trainer(data, _config(1, seed=1, split_seed=0), tmp_path / "b")
+    other = Trainer(data, _config(1, seed=1), tmp_path / "c")
+    assert rerun.split.to_dict()["train"] == first.split.to_dict()["train"]
+    assert other.split.to_dict()["train"] != first.split.to_dict()["train"]
+    weights = [next(t.model.parameters()) for t in (first, rerun)]
+    assert not torch.equal(*weights)

@@ -26,6 +26,7 @@ def train(
     base_width: int = 16,
     coordinate_channels: bool = False,
     seed: int = 0,
+    split_seed: int | None = None,
     device: str = "auto",
     precision: Literal["auto", "fp32", "bf16"] = "auto",
     threads: int = 0,
@@ -55,6 +56,8 @@ def train(
         coordinate_channels: Also feed the network each voxel's height and distance from the
             grid's vertical centre line (off: the occupancy alone, as in the paper).
         seed: Split, augmentation and initialisation seed.
+        split_seed: Seed of the split alone (default: --seed); rerun a recipe on the same split
+            with another --seed to see how much a rerun moves the IoU.
         device: auto, cpu or cuda.
         precision: auto uses bf16 autocast where the hardware supports it.
         threads: Torch CPU threads (0: all cores).
@@ -91,6 +94,7 @@ def train(
         base_width=base_width,
         coordinate_channels=coordinate_channels,
         seed=seed,
+        split_seed=split_seed,
         device=device,
         precision=precision,
         copies_per_epoch=copies_per_epoch,
