@@ -67,7 +67,8 @@ LOG_FIELDS = (
 )
 
 # Settings a resumed run must share with the saved state: the network's shape (and dropout),
-# and the seed, which picks the split and the fixed validation copies.
+# and the seed, which picks the fixed validation copies (and the split, unless split_seed
+# does; the split itself is checked separately).
 RESUME_FIELDS = (
     "architecture",
     "base_width",
