@@ -1,0 +1,84 @@
+"""IoU of an ensemble that averages the probabilities of several checkpoints.
+
+Every checkpoint must record the same split of the same data (hash), so that no member was
+trained on a model of the split evaluated. Prints each member's category-mean IoU and the
+ensemble's (prediction: mean probability >= 0.5, the evaluation's usual threshold).
+
+Usage::
+
+    python scripts/ensemble_iou.py checkpoints/resunet.safetensors \\
+        runs/v12/resunet-pre-seed1.safetensors --split val --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from grasp_studio.checkpoints import read_checkpoint_info, recorded_split
+from grasp_studio.commands import DEFAULT_DATA
+from grasp_studio.dataset import GraspDataset, load_dataset
+from grasp_studio.errors import GraspStudioError
+from grasp_studio.evaluation import evaluate_probabilities
+from grasp_studio.predict import Predictor
+
+
+def member_probabilities(path: Path, dataset: GraspDataset, *, batch_size: int = 16) -> np.ndarray:
+    """Probabilities (N, R, R, R) of one checkpoint on every model of ``dataset``."""
+    predictor = Predictor.from_checkpoint(path)
+    return np.concatenate(
+        [
+            predictor.predict_batch(dataset.occupancy[start : start + batch_size])
+            for start in range(0, len(dataset), batch_size)
+        ]
+    )
+
+
+def main() -> None:
+    """Evaluate each member and the ensemble on one split; print a summary (or JSON)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("checkpoints", type=Path, nargs="+")
+    parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    parser.add_argument("--split", default="val", choices=("train", "val", "test"))
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+
+    try:
+        infos = [read_checkpoint_info(p) for p in args.checkpoints]
+        if any(info.split != infos[0].split for info in infos):
+            raise GraspStudioError("the checkpoints were not all trained on the same split")
+        data = load_dataset(args.data)
+        # Each member: the same split indices could have been recorded on other data.
+        splits = [recorded_split(p, i, data) for p, i in zip(args.checkpoints, infos, strict=True)]
+        subset = data.subset(splits[0].indices(args.split))
+        probabilities = [member_probabilities(p, subset) for p in args.checkpoints]
+    except GraspStudioError as error:
+        raise SystemExit(f"error: {error}") from None
+    members = {
+        str(path): evaluate_probabilities(p, subset).mean_iou
+        for path, p in zip(args.checkpoints, probabilities, strict=True)
+    }
+    ensemble = evaluate_probabilities(np.mean(probabilities, axis=0), subset)
+    result = {
+        "split": args.split,
+        "n_models": len(subset),
+        "members": members,
+        "ensemble_mean_iou": ensemble.mean_iou,
+        "ensemble_per_category": ensemble.per_category,
+    }
+    if args.json:
+        print(json.dumps(result))
+        return
+    for path, iou in members.items():
+        print(f"{path}: {iou:.3f}")
+    print(f"ensemble, {args.split} ({len(subset)} models): {ensemble.mean_iou:.3f}")
+
+
+if __name__ == "__main__":
+    main()
