@@ -112,10 +112,17 @@ def evaluate(
     batch_size: int = 16,
 ) -> EvaluationResult:
     """Run ``predictor`` on every model of ``dataset`` and score it."""
-    probabilities = np.concatenate(
+    probabilities = predict_probabilities(predictor, dataset, batch_size=batch_size)
+    return evaluate_probabilities(probabilities, dataset, threshold=threshold)
+
+
+def predict_probabilities(
+    predictor: Predictor, dataset: GraspDataset, *, batch_size: int = 16
+) -> np.ndarray:
+    """Probabilities (N, R, R, R) of ``predictor`` on every model of ``dataset``, in batches."""
+    return np.concatenate(
         [
             predictor.predict_batch(dataset.occupancy[start : start + batch_size])
             for start in range(0, len(dataset), batch_size)
         ]
     )
-    return evaluate_probabilities(probabilities, dataset, threshold=threshold)

@@ -21,21 +21,10 @@ import torch
 
 from grasp_studio.checkpoints import read_checkpoint_info, recorded_split
 from grasp_studio.commands import DEFAULT_DATA
-from grasp_studio.dataset import GraspDataset, load_dataset
+from grasp_studio.dataset import load_dataset
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.evaluation import evaluate_probabilities
+from grasp_studio.evaluation import evaluate_probabilities, predict_probabilities
 from grasp_studio.predict import Predictor
-
-
-def member_probabilities(path: Path, dataset: GraspDataset, *, batch_size: int = 16) -> np.ndarray:
-    """Probabilities (N, R, R, R) of one checkpoint on every model of ``dataset``."""
-    predictor = Predictor.from_checkpoint(path)
-    return np.concatenate(
-        [
-            predictor.predict_batch(dataset.occupancy[start : start + batch_size])
-            for start in range(0, len(dataset), batch_size)
-        ]
-    )
 
 
 def main() -> None:
@@ -57,7 +46,9 @@ def main() -> None:
         # Each member: the same split indices could have been recorded on other data.
         splits = [recorded_split(p, i, data) for p, i in zip(args.checkpoints, infos, strict=True)]
         subset = data.subset(splits[0].indices(args.split))
-        probabilities = [member_probabilities(p, subset) for p in args.checkpoints]
+        probabilities = [
+            predict_probabilities(Predictor.from_checkpoint(p), subset) for p in args.checkpoints
+        ]
     except GraspStudioError as error:
         raise SystemExit(f"error: {error}") from None
     members = {
