@@ -8,6 +8,7 @@ epochs and the IoU reached; so one file is all a user needs, and nothing in it c
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -211,3 +212,23 @@ def recorded_split(path: str | Path, info: CheckpointInfo, data: GraspDataset) -
             "its train/val/test split does not apply"
         )
     return Split.from_dict(info.split)
+
+
+def shared_recorded_split(paths: Sequence[str | Path], data: GraspDataset) -> Split:
+    """The one split that every checkpoint in ``paths`` records, checked against ``data``.
+
+    For scoring several networks on the same models (a comparison, an ensemble): no member
+    may have been trained on a model of the split evaluated.
+
+    Raises:
+        CheckpointError: an unreadable checkpoint, one without a split, splits that differ,
+            or ``data`` that is not what one of them was trained on.
+    """
+    if not paths:
+        raise ValueError("no checkpoints given")
+    infos = [read_checkpoint_info(path) for path in paths]
+    if any(info.split != infos[0].split for info in infos):
+        raise CheckpointError("the checkpoints were not all trained on the same split")
+    # Each one: the same split indices could have been recorded on two different data sets.
+    splits = [recorded_split(path, info, data) for path, info in zip(paths, infos, strict=True)]
+    return splits[0]

@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from grasp_studio.checkpoints import read_checkpoint_info, recorded_split
+from grasp_studio.checkpoints import shared_recorded_split
 from grasp_studio.commands import DEFAULT_DATA
-from grasp_studio.dataset import GraspDataset, Split, load_dataset
+from grasp_studio.dataset import load_dataset
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.evaluation import evaluate, mean_over_categories
 from grasp_studio.predict import Predictor
@@ -49,24 +49,6 @@ def paired_bootstrap(
     return out
 
 
-def common_split(first: Path, second: Path, data_path: Path) -> tuple[Split, GraspDataset]:
-    """The split both checkpoints were trained on, and the data it applies to.
-
-    Raises:
-        GraspStudioError: unreadable checkpoints, different splits, or data that is not what
-            either was trained on (the split's indices would pick other models).
-    """
-    infos = [read_checkpoint_info(p) for p in (first, second)]
-    if infos[0].split != infos[1].split or infos[0].split is None:
-        raise GraspStudioError("the two checkpoints were not trained on the same split")
-    data = load_dataset(data_path)
-    # Both: the same split indices could have been recorded on two different data sets.
-    split, _ = (
-        recorded_split(p, info, data) for p, info in zip((first, second), infos, strict=True)
-    )
-    return split, data
-
-
 def main() -> None:
     """Evaluate both checkpoints, bootstrap, print a summary (or JSON)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -82,7 +64,8 @@ def main() -> None:
     torch.set_num_threads(args.threads)
 
     try:
-        split, data = common_split(args.first, args.second, args.data)
+        data = load_dataset(args.data)
+        split = shared_recorded_split((args.first, args.second), data)
         subset = data.subset(split.indices(args.split))
         per_object = [
             evaluate(Predictor.from_checkpoint(p), subset).per_object

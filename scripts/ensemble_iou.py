@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from grasp_studio.checkpoints import read_checkpoint_info, recorded_split
+from grasp_studio.checkpoints import shared_recorded_split
 from grasp_studio.commands import DEFAULT_DATA
 from grasp_studio.dataset import load_dataset
 from grasp_studio.errors import GraspStudioError
@@ -39,13 +39,9 @@ def main() -> None:
     torch.set_num_threads(args.threads)
 
     try:
-        infos = [read_checkpoint_info(p) for p in args.checkpoints]
-        if any(info.split != infos[0].split for info in infos):
-            raise GraspStudioError("the checkpoints were not all trained on the same split")
         data = load_dataset(args.data)
-        # Each member: the same split indices could have been recorded on other data.
-        splits = [recorded_split(p, i, data) for p, i in zip(args.checkpoints, infos, strict=True)]
-        subset = data.subset(splits[0].indices(args.split))
+        split = shared_recorded_split(args.checkpoints, data)
+        subset = data.subset(split.indices(args.split))
         probabilities = [
             predict_probabilities(Predictor.from_checkpoint(p), subset) for p in args.checkpoints
         ]
