@@ -281,16 +281,29 @@ def split_by_model(
     )
 
 
+# The top-view symmetries of the paper's augmentation: 4 yaws about z, each also mirrored.
+DIHEDRAL_ELEMENTS = 8
+
+
 def dihedral_transform(grid: np.ndarray, element: int) -> np.ndarray:
     """One of the 8 top-view symmetries of the paper's augmentation.
 
     ``element`` 0-3 rotate about z by 0/90/180/270°, 4-7 do the same after a horizontal
     flip (x mirrored); the paper's vertical flip is element 6 (a horizontal flip and 180°).
+    It acts on the last three axes (x, y, z), so a batch (B, R, R, R) turns as one.
     """
-    if not 0 <= element < 8:
+    if not 0 <= element < DIHEDRAL_ELEMENTS:
         raise ValueError(f"dihedral element must be 0..7, got {element}")
-    out = grid[::-1] if element >= 4 else grid
-    return np.rot90(out, k=element % 4, axes=(0, 1))
+    out = np.flip(grid, axis=-3) if element >= 4 else grid
+    return np.rot90(out, k=element % 4, axes=(-3, -2))
+
+
+def inverse_dihedral_transform(grid: np.ndarray, element: int) -> np.ndarray:
+    """Undo :func:`dihedral_transform` with the same ``element``: turn back, then unflip."""
+    if not 0 <= element < DIHEDRAL_ELEMENTS:
+        raise ValueError(f"dihedral element must be 0..7, got {element}")
+    out = np.rot90(grid, k=-(element % 4), axes=(-3, -2))
+    return np.flip(out, axis=-3) if element >= 4 else out
 
 
 def rotate_grids_about_z(
@@ -358,7 +371,7 @@ def augment(
             ``[1 - shrink, 1]`` (0: shape kept).
     """
     if element is None:
-        element = int(rng.integers(8))
+        element = int(rng.integers(DIHEDRAL_ELEMENTS))
     occupancy = dihedral_transform(occupancy, element)
     graspable = dihedral_transform(graspable, element)
     if rng.random() < yaw_probability:

@@ -2,7 +2,8 @@
 
 :class:`Predictor` owns a loaded network and the fastest numerics this machine offers: on a
 CPU with native bf16 (AMX / AVX512-BF16) it runs under bf16 autocast with ``channels_last_3d``
-memory layout; elsewhere fp32; on a GPU when one is asked for.
+memory layout; elsewhere fp32; on a GPU when one is asked for. With test-time augmentation it
+averages the network's probabilities over the 8 top-view symmetries it was trained with.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 import torch
 
 from grasp_studio.checkpoints import CheckpointInfo, load_checkpoint
+from grasp_studio.dataset import DIHEDRAL_ELEMENTS, dihedral_transform, inverse_dihedral_transform
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.networks import GraspNet
 from grasp_studio.voxelize import GRID_RESOLUTION
@@ -59,23 +61,35 @@ class Predictor:
         info: Its checkpoint metadata.
         device: Where it runs.
         bf16: Whether inference uses bf16 autocast.
+        test_time_augmentation: Average the probabilities over the 8 top-view symmetries
+            (4 yaws, each also mirrored), each mapped back before averaging: 8 forward passes.
     """
 
     model: GraspNet
     info: CheckpointInfo
     device: torch.device
     bf16: bool
+    test_time_augmentation: bool = False
 
     @classmethod
     def from_checkpoint(
-        cls, path: str | Path, *, device: str = "auto", precision: Precision = "auto"
+        cls,
+        path: str | Path,
+        *,
+        device: str = "auto",
+        precision: Precision = "auto",
+        test_time_augmentation: bool = False,
     ) -> Predictor:
         """Load a checkpoint (see :func:`grasp_studio.checkpoints.load_checkpoint`)."""
         torch_device = resolve_device(device)
         model, info = load_checkpoint(path, device=torch_device)
         model = model.to(memory_format=torch.channels_last_3d)
         return cls(
-            model=model, info=info, device=torch_device, bf16=use_bf16(torch_device, precision)
+            model=model,
+            info=info,
+            device=torch_device,
+            bf16=use_bf16(torch_device, precision),
+            test_time_augmentation=test_time_augmentation,
         )
 
     @property
@@ -83,7 +97,6 @@ class Predictor:
         """Architecture name of the loaded network."""
         return self.info.architecture
 
-    @torch.inference_mode()
     def predict_batch(self, occupancy: np.ndarray) -> np.ndarray:
         """Probabilities (B, R, R, R) float32 for occupancy grids (B, R, R, R), R = 32.
 
@@ -97,6 +110,17 @@ class Predictor:
                 f"occupancy batch must have shape (B, {', '.join(map(str, GRID_SHAPE))}), "
                 f"the resolution the network was trained at; got {grids.shape}"
             )
+        if not self.test_time_augmentation:
+            return self._network_probabilities(grids)
+        total = np.zeros(grids.shape, dtype=np.float32)
+        for element in range(DIHEDRAL_ELEMENTS):
+            turned = np.ascontiguousarray(dihedral_transform(grids, element))
+            total += inverse_dihedral_transform(self._network_probabilities(turned), element)
+        return total / DIHEDRAL_ELEMENTS
+
+    @torch.inference_mode()
+    def _network_probabilities(self, grids: np.ndarray) -> np.ndarray:
+        """One forward pass over a checked batch (B, R, R, R)."""
         x = torch.from_numpy(grids.astype(np.float32, copy=False)).to(self.device)[:, None]
         x = x.contiguous(memory_format=torch.channels_last_3d)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):

@@ -4,12 +4,16 @@ The validation and test splits hold 6 guitars and 6 lamps each, and the IoU is a
 category first, so one object moves the mean by up to 3 points. This script evaluates two
 checkpoints on the same split, then resamples the objects of each category with replacement
 (the same draw for both networks, so the comparison stays paired) and reports the
-category-mean IoU of each and their difference with 95 % intervals.
+category-mean IoU of each and their difference with 95 % intervals. ``--tta`` turns on
+test-time augmentation for one or both sides; a checkpoint compared with itself under
+``--tta second`` measures what the augmentation changes.
 
 Usage::
 
     python scripts/compare_networks.py checkpoints/resunet.safetensors \\
         checkpoints/unet.safetensors --split test --json
+    python scripts/compare_networks.py checkpoints/resunet.safetensors \
+        checkpoints/resunet.safetensors --tta second --split val --json
 """
 
 from __future__ import annotations
@@ -56,6 +60,7 @@ def main() -> None:
     parser.add_argument("second", type=Path)
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
     parser.add_argument("--split", default="test", choices=("train", "val", "test"))
+    parser.add_argument("--tta", default="none", choices=("none", "first", "second", "both"))
     parser.add_argument("--resamples", type=int, default=10_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
@@ -67,9 +72,12 @@ def main() -> None:
         data = load_dataset(args.data)
         split = shared_recorded_split((args.first, args.second), data)
         subset = data.subset(split.indices(args.split))
+        augmented = {"first": (True, False), "second": (False, True), "both": (True, True)}
         per_object = [
-            evaluate(Predictor.from_checkpoint(p), subset).per_object
-            for p in (args.first, args.second)
+            evaluate(Predictor.from_checkpoint(p, test_time_augmentation=tta), subset).per_object
+            for p, tta in zip(
+                (args.first, args.second), augmented.get(args.tta, (False, False)), strict=True
+            )
         ]
     except GraspStudioError as error:
         raise SystemExit(f"error: {error}") from None
@@ -85,6 +93,7 @@ def main() -> None:
         "n_models": len(subset),
         "first": str(args.first),
         "second": str(args.second),
+        "tta": args.tta,
         "first_mean_iou": mean_over_categories(per_object[0], categories)[0],
         "second_mean_iou": mean_over_categories(per_object[1], categories)[0],
         "first_interval_95": interval(samples[:, 0]),

@@ -162,6 +162,7 @@ def eval_(
     data: Path = DEFAULT_DATA,
     split: Literal["test", "val", "train", "all"] = "test",
     threshold: float = 0.5,
+    tta: bool = False,
     device: str = "auto",
     precision: Literal["auto", "fp32", "bf16"] = "auto",
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
@@ -174,6 +175,8 @@ def eval_(
         split: Which models: the checkpoint's recorded train/val/test split, or all of them
             (use all for any other file in the same format).
         threshold: Probability above which a voxel counts as graspable.
+        tta: Test-time augmentation: average the probabilities over the 8 top-view
+            symmetries (4 yaws, each also mirrored); 8 forward passes per model.
         device: auto, cpu or cuda.
         precision: auto uses bf16 autocast where the hardware supports it.
         json_output: Print one JSON object instead of a table.
@@ -183,7 +186,9 @@ def eval_(
     from grasp_studio.evaluation import evaluate
     from grasp_studio.predict import Predictor
 
-    predictor = Predictor.from_checkpoint(checkpoint, device=device, precision=precision)
+    predictor = Predictor.from_checkpoint(
+        checkpoint, device=device, precision=precision, test_time_augmentation=tta
+    )
     dataset = load_dataset(data)
     if split != "all":
         try:
@@ -197,8 +202,10 @@ def eval_(
     if json_output:
         print(json.dumps(result.to_json()))
         return
+    augmented = ", test-time augmentation" if tta else ""
     print(
-        f"{predictor.architecture} on {data} ({split}, {result.n_models} models, {seconds:.1f} s)"
+        f"{predictor.architecture} on {data} ({split}, {result.n_models} models{augmented}, "
+        f"{seconds:.1f} s)"
     )
     print(f"{'category':<12}{'IoU':>8}{'masked':>9}")
     for name, value in result.per_category.items():
