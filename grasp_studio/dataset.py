@@ -15,7 +15,7 @@ import hashlib
 import io
 import zipfile
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -67,6 +67,15 @@ class GraspDataset:
             categories=tuple(self.categories[i] for i in indices),
             source=self.source,
             sha256=self.sha256,
+        )
+
+    def turned(self, element: int) -> GraspDataset:
+        """The same models, grids and labels alike turned by one top-view symmetry
+        (:func:`dihedral_transform`); same source and hash, as the models are the same."""
+        return replace(
+            self,
+            occupancy=np.ascontiguousarray(dihedral_transform(self.occupancy, element)),
+            graspable=np.ascontiguousarray(dihedral_transform(self.graspable, element)),
         )
 
 

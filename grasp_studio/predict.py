@@ -26,6 +26,9 @@ DEFAULT_THRESHOLD = 0.5
 # The networks were trained on the dataset's grids: another size either breaks the skip
 # connections or runs the network on input it never saw.
 GRID_SHAPE = (GRID_RESOLUTION,) * 3
+# Grids per forward pass under test-time augmentation: the training batch size, which bounds
+# the memory of an evaluation batch's 8 x 16 views.
+TTA_PASS_GRIDS = 16
 
 
 def cpu_has_fast_bf16() -> bool:
@@ -112,11 +115,18 @@ class Predictor:
             )
         if not self.test_time_augmentation:
             return self._network_probabilities(grids)
-        total = np.zeros(grids.shape, dtype=np.float32)
-        for element in range(DIHEDRAL_ELEMENTS):
-            turned = np.ascontiguousarray(dihedral_transform(grids, element))
-            total += inverse_dihedral_transform(self._network_probabilities(turned), element)
-        return total / DIHEDRAL_ELEMENTS
+        # All 8 views in few passes: one grid's 8 views as one batch took 56 ms against 8 x 10
+        # for the Res-U-Net on this machine's CPU.
+        turned = np.concatenate([dihedral_transform(grids, e) for e in range(DIHEDRAL_ELEMENTS)])
+        probabilities = np.concatenate(
+            [
+                self._network_probabilities(turned[start : start + TTA_PASS_GRIDS])
+                for start in range(0, len(turned), TTA_PASS_GRIDS)
+            ]
+        ).reshape(DIHEDRAL_ELEMENTS, *grids.shape)
+        return np.mean(
+            [inverse_dihedral_transform(p, e) for e, p in enumerate(probabilities)], axis=0
+        )
 
     @torch.inference_mode()
     def _network_probabilities(self, grids: np.ndarray) -> np.ndarray:

@@ -6,7 +6,9 @@ checkpoints on the same split, then resamples the objects of each category with 
 (the same draw for both networks, so the comparison stays paired) and reports the
 category-mean IoU of each and their difference with 95 % intervals. ``--tta`` turns on
 test-time augmentation for one or both sides; a checkpoint compared with itself under
-``--tta second`` measures what the augmentation changes.
+``--tta second`` measures what the augmentation changes. ``--orientations`` scores each object
+by its mean IoU over the 8 top-view orientations (the models turned, grids and labels alike),
+which takes the luck of one orientation out of the comparison.
 
 Usage::
 
@@ -27,7 +29,7 @@ import torch
 
 from grasp_studio.checkpoints import shared_recorded_split
 from grasp_studio.commands import DEFAULT_DATA
-from grasp_studio.dataset import load_dataset
+from grasp_studio.dataset import DIHEDRAL_ELEMENTS, load_dataset
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.evaluation import evaluate, mean_over_categories
 from grasp_studio.predict import Predictor
@@ -61,6 +63,7 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
     parser.add_argument("--split", default="test", choices=("train", "val", "test"))
     parser.add_argument("--tta", default="none", choices=("none", "first", "second", "both"))
+    parser.add_argument("--orientations", action="store_true")
     parser.add_argument("--resamples", type=int, default=10_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
@@ -72,12 +75,18 @@ def main() -> None:
         data = load_dataset(args.data)
         split = shared_recorded_split((args.first, args.second), data)
         subset = data.subset(split.indices(args.split))
+        # Element 0 is the models as stored, so without --orientations this is one view.
+        views = [subset.turned(e) for e in range(DIHEDRAL_ELEMENTS if args.orientations else 1)]
         augmented = {"first": (True, False), "second": (False, True), "both": (True, True)}
-        per_object = [
-            evaluate(Predictor.from_checkpoint(p, test_time_augmentation=tta), subset).per_object
-            for p, tta in zip(
+        predictors = [
+            Predictor.from_checkpoint(path, test_time_augmentation=tta)
+            for path, tta in zip(
                 (args.first, args.second), augmented.get(args.tta, (False, False)), strict=True
             )
+        ]
+        per_object = [
+            np.mean([evaluate(predictor, view).per_object for view in views], axis=0)
+            for predictor in predictors
         ]
     except GraspStudioError as error:
         raise SystemExit(f"error: {error}") from None
@@ -94,6 +103,7 @@ def main() -> None:
         "first": str(args.first),
         "second": str(args.second),
         "tta": args.tta,
+        "orientations": args.orientations,
         "first_mean_iou": mean_over_categories(per_object[0], categories)[0],
         "second_mean_iou": mean_over_categories(per_object[1], categories)[0],
         "first_interval_95": interval(samples[:, 0]),

@@ -16,7 +16,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 from pathlib import Path
 
@@ -25,19 +24,10 @@ import torch
 
 from grasp_studio.checkpoints import shared_recorded_split
 from grasp_studio.commands import DEFAULT_DATA
-from grasp_studio.dataset import DIHEDRAL_ELEMENTS, GraspDataset, dihedral_transform, load_dataset
+from grasp_studio.dataset import DIHEDRAL_ELEMENTS, load_dataset
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.evaluation import evaluate
 from grasp_studio.predict import Predictor
-
-
-def turned(dataset: GraspDataset, element: int) -> GraspDataset:
-    """The same models, grids and labels turned by one top-view symmetry."""
-    return dataclasses.replace(
-        dataset,
-        occupancy=np.ascontiguousarray(dihedral_transform(dataset.occupancy, element)),
-        graspable=np.ascontiguousarray(dihedral_transform(dataset.graspable, element)),
-    )
 
 
 def main() -> None:
@@ -58,7 +48,7 @@ def main() -> None:
         predictors = [Predictor.from_checkpoint(p) for p in args.checkpoints]
     except GraspStudioError as error:
         raise SystemExit(f"error: {error}") from None
-    views = [turned(subset, element) for element in range(DIHEDRAL_ELEMENTS)]
+    views = [subset.turned(element) for element in range(DIHEDRAL_ELEMENTS)]
     networks = {}
     for path, predictor in zip(args.checkpoints, predictors, strict=True):
         results = [evaluate(predictor, view) for view in views]

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEV_DATA = REPO_ROOT.parent / "shared" / "data" / "pc-3d-grasp-ds" / "pc-3d-grasp-ds-dev.zip"
@@ -49,3 +50,27 @@ def tiny_dataset_zip(tmp_path: Path) -> Path:
         pairs = [make_rod_model(rng) for _ in range(6)]
         models[category] = (np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs]))
     return write_dataset_zip(tmp_path / "dataset.zip", models)
+
+
+def centred_checkpoint(path: Path, data_zip: Path, *, seed: int, split_seed: int = 0) -> Path:
+    """An untrained small U-Net saved as a checkpoint of ``data_zip``'s split, its logits centred
+    on the data so that it predicts about half the voxels (and different seeds differ)."""
+    from grasp_studio.checkpoints import CheckpointInfo, save_checkpoint
+    from grasp_studio.dataset import load_dataset, split_by_model
+    from grasp_studio.networks import build_network
+
+    data = load_dataset(data_zip)
+    torch.manual_seed(seed)
+    info = CheckpointInfo(
+        "unet",
+        base_width=4,
+        levels=2,
+        split=split_by_model(data.categories, seed=split_seed).to_dict(),
+        data_sha256=data.sha256,
+    )
+    model = build_network("unet", base_width=4, levels=2).eval()
+    # Untrained, the network predicts nothing above 0.5; centred, its outputs differ.
+    with torch.no_grad():
+        logits = model(torch.from_numpy(data.occupancy[:, None].astype(np.float32)))
+        model.head.bias -= logits.median()
+    return save_checkpoint(path, model, info)

@@ -127,6 +127,22 @@ def test_dihedral_group_has_eight_distinct_elements() -> None:
     assert np.array_equal(dihedral_transform(occupancy, 0), occupancy)
 
 
+def test_turned_dataset_turns_grids_and_labels_alike(tiny_dataset_zip: Path) -> None:
+    data = load_dataset(tiny_dataset_zip)
+    for element in range(8):
+        view = data.turned(element)
+        assert view.sha256 == data.sha256 and view.categories == data.categories
+        for index in (0, len(data) - 1):
+            assert np.array_equal(
+                view.occupancy[index], dihedral_transform(data.occupancy[index], element)
+            )
+            assert np.array_equal(
+                view.graspable[index], dihedral_transform(data.graspable[index], element)
+            )
+        assert not (view.graspable & ~view.occupancy).any()
+    assert not np.array_equal(data.turned(1).occupancy, data.occupancy)
+
+
 def test_arbitrary_yaw_keeps_labels_inside_and_shape() -> None:
     occupancy, graspable = make_rod_model(np.random.default_rng(0))
     rotated, labels = rotate_grids_about_z(occupancy, graspable, np.deg2rad(33.0))

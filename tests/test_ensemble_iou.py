@@ -9,14 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
-from grasp_studio.checkpoints import CheckpointInfo, save_checkpoint
 from grasp_studio.dataset import load_dataset, split_by_model
 from grasp_studio.evaluation import evaluate_probabilities
-from grasp_studio.networks import build_network
 from grasp_studio.predict import Predictor
-from tests.conftest import REPO_ROOT
+from tests.conftest import REPO_ROOT, centred_checkpoint
 
 
 def _ensemble(*args: str) -> subprocess.CompletedProcess[str]:
@@ -26,28 +23,9 @@ def _ensemble(*args: str) -> subprocess.CompletedProcess[str]:
     )  # fmt: skip
 
 
-def _checkpoint(path: Path, data_zip: Path, *, seed: int, split_seed: int = 0) -> Path:
-    data = load_dataset(data_zip)
-    torch.manual_seed(seed)
-    info = CheckpointInfo(
-        "unet",
-        base_width=4,
-        levels=2,
-        split=split_by_model(data.categories, seed=split_seed).to_dict(),
-        data_sha256=data.sha256,
-    )
-    model = build_network("unet", base_width=4, levels=2).eval()
-    # Untrained, the network predicts nothing above 0.5. Centre its logits on the data so
-    # that about half the voxels are predicted: then members and ensemble score differently.
-    with torch.no_grad():
-        logits = model(torch.from_numpy(data.occupancy[:, None].astype(np.float32)))
-        model.head.bias -= logits.median()
-    return save_checkpoint(path, model, info)
-
-
 def test_ensemble_scores_the_mean_probability(tiny_dataset_zip: Path, tmp_path: Path) -> None:
-    first = _checkpoint(tmp_path / "a.safetensors", tiny_dataset_zip, seed=1)
-    second = _checkpoint(tmp_path / "b.safetensors", tiny_dataset_zip, seed=2)
+    first = centred_checkpoint(tmp_path / "a.safetensors", tiny_dataset_zip, seed=1)
+    second = centred_checkpoint(tmp_path / "b.safetensors", tiny_dataset_zip, seed=2)
     ran = _ensemble(str(first), str(second), "--data", str(tiny_dataset_zip), "--json")
     assert ran.returncode == 0, ran.stderr
     result = json.loads(ran.stdout)
@@ -74,8 +52,8 @@ def test_ensemble_scores_the_mean_probability(tiny_dataset_zip: Path, tmp_path: 
 def test_members_of_different_splits_are_one_line_error(
     tiny_dataset_zip: Path, tmp_path: Path
 ) -> None:
-    first = _checkpoint(tmp_path / "a.safetensors", tiny_dataset_zip, seed=1)
-    other = _checkpoint(tmp_path / "b.safetensors", tiny_dataset_zip, seed=1, split_seed=5)
+    first = centred_checkpoint(tmp_path / "a.safetensors", tiny_dataset_zip, seed=1)
+    other = centred_checkpoint(tmp_path / "b.safetensors", tiny_dataset_zip, seed=1, split_seed=5)
     ran = _ensemble(str(first), str(other), "--data", str(tiny_dataset_zip))
     assert ran.returncode == 1
     assert ran.stderr.strip() == "error: the checkpoints were not all trained on the same split"

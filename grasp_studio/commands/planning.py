@@ -77,6 +77,7 @@ def plan(
     method: Literal["paper", "improved"] = "improved",
     n_points: int = 20_000,
     seed: int = 0,
+    tta: bool = False,
     device: str = "cpu",
     json_output: JsonFlag = False,
     out: Path | None = None,
@@ -94,6 +95,8 @@ def plan(
         method: Planner: the paper's procedure or the improved one.
         n_points: Points sampled from a mesh (a point cloud is subsampled to at most this).
         seed: Sampling and K-means seed.
+        tta: Test-time augmentation: average the network over the 8 top-view symmetries
+            (8 forward passes; see the README for what it changes).
         device: auto, cpu or cuda.
         json_output: Print one JSON object instead of text.
         out: Also write the whole plan (every intermediate) to this .npz file.
@@ -105,7 +108,7 @@ def plan(
     if n_points < 1:
         raise GraspStudioError(f"--n-points must be at least 1, got {n_points}")
     points = _object_points(file, n_points, seed)
-    predictor = Predictor.from_checkpoint(checkpoint, device=device)
+    predictor = Predictor.from_checkpoint(checkpoint, device=device, test_time_augmentation=tta)
     result = run_pipeline(
         points,
         predictor,
@@ -158,6 +161,7 @@ def bench(
     n_points: int = 20_000,
     method: Literal["paper", "improved"] = "improved",
     threshold: float = 0.5,
+    tta: bool = False,
     device: str = "cpu",
     threads: int = 0,
     json_output: JsonFlag = False,
@@ -177,6 +181,8 @@ def bench(
         n_points: Points per object.
         method: Planner method timed.
         threshold: Graspable probability threshold.
+        tta: Test-time augmentation: average the network over the 8 top-view symmetries
+            (8 forward passes; see the README for what it changes).
         device: auto, cpu or cuda.
         threads: Torch CPU threads (0: leave torch's default).
         json_output: Print one JSON object instead of a table.
@@ -204,7 +210,9 @@ def bench(
     cpu: dict[str, dict[str, float]] = {}
     failures: dict[str, int] = {}
     for name in available:
-        predictor = Predictor.from_checkpoint(checkpoints / f"{name}.safetensors", device=device)
+        predictor = Predictor.from_checkpoint(
+            checkpoints / f"{name}.safetensors", device=device, test_time_augmentation=tta
+        )
         runs: dict[str, list[float]] = {key: [] for key in PAPER_MS}
         cpu_runs: dict[str, list[float]] = {key: [] for key in PAPER_MS}
         failures[name] = 0
@@ -233,6 +241,7 @@ def bench(
         "n_points": n_points,
         "repeats": repeats,
         "method": method,
+        "tta": tta,
         "torch_threads": torch.get_num_threads(),
         "load_average": os.getloadavg()[0],
         "paper_ms": PAPER_MS,
@@ -242,7 +251,8 @@ def bench(
         print(json.dumps(report))
         return
     print(
-        f"{len(samples)} objects × {repeats} runs, {n_points} points, planner {method}, "
+        f"{len(samples)} objects × {repeats} runs, {n_points} points, planner {method}"
+        f"{', test-time augmentation' if tta else ''}, "
         f"{torch.get_num_threads()} torch threads, load average {os.getloadavg()[0]:.1f}; "
         "medians in ms, wall clock (CPU time)"
     )
