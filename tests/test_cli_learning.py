@@ -10,8 +10,10 @@ import pytest
 from grasp_studio.checkpoints import CheckpointInfo, read_checkpoint_info, save_checkpoint
 from grasp_studio.cli import main
 from grasp_studio.dataset import load_dataset, split_by_model
+from grasp_studio.evaluation import evaluate
 from grasp_studio.networks import build_network
-from tests.conftest import REPO_ROOT
+from grasp_studio.predict import Predictor
+from tests.conftest import REPO_ROOT, centred_checkpoint
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
@@ -168,3 +170,19 @@ def test_eval_and_compare_refuse_data_the_checkpoint_was_not_trained_on(
     assert compared.returncode == 1
     assert compared.stderr.startswith("error: ") and "hash differs" in compared.stderr
     assert len(compared.stderr.strip().splitlines()) == 1
+
+
+def test_eval_tta_scores_the_symmetry_averaged_prediction(
+    tiny_dataset_zip: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    checkpoint = centred_checkpoint(tmp_path / "a.safetensors", tiny_dataset_zip, seed=1)
+    data = load_dataset(tiny_dataset_zip)
+    scores = {}
+    for tta in (False, True):
+        flags = ["--tta"] if tta else []
+        main(["eval", "--checkpoint", str(checkpoint), "--data", str(tiny_dataset_zip),
+              "--split", "all", "--json", *flags])  # fmt: skip
+        scores[tta] = json.loads(capsys.readouterr().out)["mean_iou"]
+        predictor = Predictor.from_checkpoint(checkpoint, test_time_augmentation=tta)
+        assert scores[tta] == pytest.approx(evaluate(predictor, data).mean_iou)
+    assert scores[False] != pytest.approx(scores[True])
