@@ -14,7 +14,7 @@ Usage::
 
     python scripts/compare_networks.py checkpoints/resunet.safetensors \\
         checkpoints/unet.safetensors --split test --json
-    python scripts/compare_networks.py checkpoints/resunet.safetensors \
+    python scripts/compare_networks.py checkpoints/resunet.safetensors \\
         checkpoints/resunet.safetensors --tta second --split val --json
 """
 
@@ -77,12 +77,9 @@ def main() -> None:
         subset = data.subset(split.indices(args.split))
         # Element 0 is the models as stored, so without --orientations this is one view.
         views = [subset.turned(e) for e in range(DIHEDRAL_ELEMENTS if args.orientations else 1)]
-        augmented = {"first": (True, False), "second": (False, True), "both": (True, True)}
         predictors = [
-            Predictor.from_checkpoint(path, test_time_augmentation=tta)
-            for path, tta in zip(
-                (args.first, args.second), augmented.get(args.tta, (False, False)), strict=True
-            )
+            Predictor.from_checkpoint(path, test_time_augmentation=args.tta in (side, "both"))
+            for path, side in ((args.first, "first"), (args.second, "second"))
         ]
         per_object = [
             np.mean([evaluate(predictor, view).per_object for view in views], axis=0)
