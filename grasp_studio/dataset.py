@@ -78,6 +78,20 @@ class GraspDataset:
             graspable=np.ascontiguousarray(dihedral_transform(self.graspable, element)),
         )
 
+    def yawed(self, angle: float) -> GraspDataset:
+        """The same models turned about z by ``angle`` radians and voxelized again
+        (:func:`rotate_grids_about_z`, no jitter, no shrink): each one as the simulator sees
+        it at that yaw. Labels follow the same transform; same source and hash."""
+        turned = [
+            rotate_grids_about_z(o, g, angle)
+            for o, g in zip(self.occupancy, self.graspable, strict=True)
+        ]
+        return replace(
+            self,
+            occupancy=np.stack([o for o, _ in turned]),
+            graspable=np.stack([g for _, g in turned]),
+        )
+
 
 def _dataset_members(path: Path) -> dict[str, Callable[[], bytes | Path]]:
     """File name → reader of its content (zip bytes, or the path of a file on disk).
@@ -313,6 +327,12 @@ def inverse_dihedral_transform(grid: np.ndarray, element: int) -> np.ndarray:
         raise ValueError(f"dihedral element must be 0..7, got {element}")
     out = np.rot90(grid, k=-(element % 4), axes=(-3, -2))
     return np.flip(out, axis=-3) if element >= 4 else out
+
+
+def in_between_yaws_degrees(count: int) -> list[float]:
+    """``count`` yaws that are none of the 8 top-view symmetries, evenly spread: the
+    midpoints of ``count`` equal slices of a quarter turn (6: 7.5°, 22.5°, …, 82.5°)."""
+    return [(k + 0.5) * 90.0 / count for k in range(count)]
 
 
 def rotate_grids_about_z(

@@ -8,7 +8,10 @@ category-mean IoU of each and their difference with 95 % intervals. ``--tta`` tu
 test-time augmentation for one or both sides; a checkpoint compared with itself under
 ``--tta second`` measures what the augmentation changes. ``--orientations`` scores each object
 by its mean IoU over the 8 top-view orientations (the models turned, grids and labels alike),
-which takes the luck of one orientation out of the comparison.
+which takes the luck of one orientation out of the comparison. ``--yaws N`` scores each object
+by its mean over N yaws between the symmetries instead (the models turned and voxelized again,
+as the simulator sees them), and ``--align`` turns the models square to the grid before a
+network sees them (``evaluate(..., align=...)``) for one or both sides.
 
 Usage::
 
@@ -16,6 +19,8 @@ Usage::
         checkpoints/unet.safetensors --split test --json
     python scripts/compare_networks.py checkpoints/resunet.safetensors \\
         checkpoints/resunet.safetensors --tta second --split val --json
+    python scripts/compare_networks.py checkpoints/resunet.safetensors \
+        checkpoints/resunet.safetensors --yaws 6 --align second --split val --json
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ import torch
 
 from grasp_studio.checkpoints import shared_recorded_split
 from grasp_studio.commands import DEFAULT_DATA
-from grasp_studio.dataset import DIHEDRAL_ELEMENTS, load_dataset
+from grasp_studio.dataset import DIHEDRAL_ELEMENTS, in_between_yaws_degrees, load_dataset
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.evaluation import evaluate, mean_over_categories
 from grasp_studio.predict import Predictor
@@ -64,12 +69,19 @@ def main() -> None:
     parser.add_argument("--split", default="test", choices=("train", "val", "test"))
     parser.add_argument("--tta", default="none", choices=("none", "first", "second", "both"))
     parser.add_argument("--orientations", action="store_true")
+    parser.add_argument("--yaws", type=int, default=0, help="score N in-between yaws instead")
+    parser.add_argument("--align", default="none", choices=("none", "first", "second", "both"))
+    parser.add_argument(
+        "--align-method", default="rectangle", choices=("rectangle", "principal-axis")
+    )
     parser.add_argument("--resamples", type=int, default=10_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    if args.yaws < 0 or (args.yaws and args.orientations):
+        raise SystemExit("error: --yaws takes N ≥ 1 and cannot be combined with --orientations")
 
     try:
         data = load_dataset(args.data)
@@ -77,13 +89,19 @@ def main() -> None:
         subset = data.subset(split.indices(args.split))
         # Element 0 is the models as stored, so without --orientations this is one view.
         views = [subset.turned(e) for e in range(DIHEDRAL_ELEMENTS if args.orientations else 1)]
+        if args.yaws:
+            views = [subset.yawed(np.radians(a)) for a in in_between_yaws_degrees(args.yaws)]
         predictors = [
             Predictor.from_checkpoint(path, test_time_augmentation=args.tta in (side, "both"))
             for path, side in ((args.first, "first"), (args.second, "second"))
         ]
+        aligns = [
+            args.align_method if args.align in (side, "both") else None
+            for side in ("first", "second")
+        ]
         per_object = [
-            np.mean([evaluate(predictor, view).per_object for view in views], axis=0)
-            for predictor in predictors
+            np.mean([evaluate(predictor, view, align=align).per_object for view in views], axis=0)
+            for predictor, align in zip(predictors, aligns, strict=True)
         ]
     except GraspStudioError as error:
         raise SystemExit(f"error: {error}") from None
@@ -101,6 +119,9 @@ def main() -> None:
         "second": str(args.second),
         "tta": args.tta,
         "orientations": args.orientations,
+        "yaws": args.yaws,
+        "align": args.align,
+        "align_method": args.align_method,
         "first_mean_iou": mean_over_categories(per_object[0], categories)[0],
         "second_mean_iou": mean_over_categories(per_object[1], categories)[0],
         "first_interval_95": interval(samples[:, 0]),

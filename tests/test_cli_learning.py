@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from grasp_studio.checkpoints import CheckpointInfo, read_checkpoint_info, save_checkpoint
@@ -13,7 +14,7 @@ from grasp_studio.dataset import load_dataset, split_by_model
 from grasp_studio.evaluation import evaluate
 from grasp_studio.networks import build_network
 from grasp_studio.predict import Predictor
-from tests.conftest import REPO_ROOT, centred_checkpoint
+from tests.conftest import REPO_ROOT, centred_checkpoint, write_dataset_zip
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
@@ -186,3 +187,26 @@ def test_eval_tta_scores_the_symmetry_averaged_prediction(
         predictor = Predictor.from_checkpoint(checkpoint, test_time_augmentation=tta)
         assert scores[tta] == pytest.approx(evaluate(predictor, data).mean_iou)
     assert scores[False] != pytest.approx(scores[True])
+
+
+def test_eval_align_scores_the_models_turned_square(
+    tiny_dataset_zip: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    checkpoint = centred_checkpoint(tmp_path / "a.safetensors", tiny_dataset_zip, seed=1)
+    # The tiny models stand square to the grid; at 30° there is something to turn back.
+    yawed = load_dataset(tiny_dataset_zip).yawed(np.radians(30.0))
+    names = np.asarray(yawed.categories)
+    yawed_zip = write_dataset_zip(
+        tmp_path / "yawed.zip",
+        {c: (yawed.occupancy[names == c], yawed.graspable[names == c]) for c in set(names)},
+    )
+    data = load_dataset(yawed_zip)
+    predictor = Predictor.from_checkpoint(checkpoint)
+    scores = {}
+    for align in ("none", "rectangle"):
+        main(["eval", "--checkpoint", str(checkpoint), "--data", str(yawed_zip),
+              "--split", "all", "--json", "--align", align])  # fmt: skip
+        scores[align] = json.loads(capsys.readouterr().out)["mean_iou"]
+        expected = evaluate(predictor, data, align=None if align == "none" else align)
+        assert scores[align] == pytest.approx(expected.mean_iou)
+    assert scores["none"] != pytest.approx(scores["rectangle"])

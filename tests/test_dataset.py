@@ -11,6 +11,7 @@ from grasp_studio.dataset import (
     DatasetError,
     augment,
     dihedral_transform,
+    in_between_yaws_degrees,
     load_dataset,
     rotate_grids_about_z,
     split_by_model,
@@ -141,6 +142,22 @@ def test_turned_dataset_turns_grids_and_labels_alike(tiny_dataset_zip: Path) -> 
             )
         assert not (view.graspable & ~view.occupancy).any()
     assert not np.array_equal(data.turned(1).occupancy, data.occupancy)
+
+
+def test_yawed_dataset_turns_each_model_like_the_augmentation(tiny_dataset_zip: Path) -> None:
+    data = load_dataset(tiny_dataset_zip)
+    angles = in_between_yaws_degrees(6)
+    assert angles == pytest.approx([7.5, 22.5, 37.5, 52.5, 67.5, 82.5])
+    view = data.yawed(np.radians(angles[2]))
+    assert view.sha256 == data.sha256 and view.categories == data.categories
+    for index in (0, len(data) - 1):
+        expected = rotate_grids_about_z(
+            data.occupancy[index], data.graspable[index], np.radians(angles[2])
+        )
+        assert np.array_equal(view.occupancy[index], expected[0])
+        assert np.array_equal(view.graspable[index], expected[1])
+    assert not (view.graspable & ~view.occupancy).any()
+    assert not np.array_equal(view.occupancy, data.occupancy)
 
 
 def test_arbitrary_yaw_keeps_labels_inside_and_shape() -> None:

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from grasp_studio.dataset import dihedral_transform, load_dataset, split_by_model
-from grasp_studio.evaluation import iou_per_object, mean_over_categories
+from grasp_studio.evaluation import evaluate, iou_per_object, mean_over_categories
 from grasp_studio.predict import Predictor
 from tests.conftest import REPO_ROOT, centred_checkpoint
 
@@ -86,3 +86,30 @@ def test_compare_averages_orientations_and_applies_tta(
         mean_over_categories(tta_iou, train.categories)[0]
     )
     assert augmented["first_mean_iou"] != pytest.approx(augmented["second_mean_iou"])
+
+
+def test_yaws_are_scored_plain_and_aligned(tiny_dataset_zip: Path, tmp_path: Path) -> None:
+    checkpoint = centred_checkpoint(tmp_path / "a.safetensors", tiny_dataset_zip, seed=1)
+    data = load_dataset(tiny_dataset_zip)
+    train = data.subset(split_by_model(data.categories, seed=0).train)
+    predictor = Predictor.from_checkpoint(checkpoint)
+    views = [train.yawed(np.radians(a)) for a in (15.0, 45.0, 75.0)]
+
+    def score(align: str | None) -> tuple[list[float], float]:
+        per_view = [evaluate(predictor, v, align=align) for v in views]  # type: ignore[arg-type]
+        by_object = np.mean([r.per_object for r in per_view], axis=0)
+        return [r.mean_iou for r in per_view], mean_over_categories(by_object, train.categories)[0]
+
+    data_args = ("--data", str(tiny_dataset_zip), "--split", "train")
+    result = _script("orientation_iou.py", str(checkpoint), *data_args, "--yaws", "3")
+    row = result["networks"][str(checkpoint)]
+    assert result["yaw_degrees"] == pytest.approx([15.0, 45.0, 75.0])
+    plain_per_yaw, plain = score(None)
+    assert row["per_yaw"] == pytest.approx(plain_per_yaw)
+    assert row["mean_over_yaws"] == pytest.approx(np.mean(plain_per_yaw))
+
+    aligned = _script("compare_networks.py", str(checkpoint), str(checkpoint), *data_args,
+                      "--yaws", "3", "--align", "second")  # fmt: skip
+    assert aligned["first_mean_iou"] == pytest.approx(plain)
+    assert aligned["second_mean_iou"] == pytest.approx(score("rectangle")[1])
+    assert aligned["second_mean_iou"] != pytest.approx(plain)
