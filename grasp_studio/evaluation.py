@@ -53,6 +53,7 @@ class EvaluationResult:
         masked_per_category: Per category, restricted to occupied voxels.
         n_models: Number of models evaluated.
         per_object: IoU per model (unmasked).
+        masked_per_object: IoU per model, restricted to occupied voxels.
         object_mean_iou: Mean over objects, every model weighing the same.
         pooled_iou: Intersection over union summed over all voxels of all models.
     """
@@ -63,6 +64,7 @@ class EvaluationResult:
     masked_per_category: dict[str, float]
     n_models: int
     per_object: np.ndarray
+    masked_per_object: np.ndarray
     object_mean_iou: float
     pooled_iou: float
 
@@ -100,6 +102,7 @@ def evaluate_probabilities(
         masked_per_category=masked_per_category,
         n_models=len(dataset),
         per_object=per_object,
+        masked_per_object=masked,
         object_mean_iou=float(per_object.mean()),
         pooled_iou=pooled,
     )

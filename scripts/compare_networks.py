@@ -11,7 +11,9 @@ by its mean IoU over the 8 top-view orientations (the models turned, grids and l
 which takes the luck of one orientation out of the comparison. ``--yaws N`` scores each object
 by its mean over N yaws between the symmetries instead (the models turned and voxelized again,
 as the simulator sees them), and ``--align`` turns the models square to the grid before a
-network sees them (``evaluate(..., align=...)``) for one or both sides.
+network sees them (``evaluate(..., align=...)``) for one or both sides. An aligned prediction
+reaches only the occupied voxels, so compare it with ``--masked`` (both sides restricted to
+the occupied voxels, as the planner uses them).
 
 Usage::
 
@@ -74,6 +76,7 @@ def main() -> None:
     parser.add_argument(
         "--align-method", default="rectangle", choices=("rectangle", "principal-axis")
     )
+    parser.add_argument("--masked", action="store_true", help="score occupied voxels only")
     parser.add_argument("--resamples", type=int, default=10_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
@@ -99,8 +102,12 @@ def main() -> None:
             args.align_method if args.align in (side, "both") else None
             for side in ("first", "second")
         ]
+        scores = "masked_per_object" if args.masked else "per_object"
         per_object = [
-            np.mean([evaluate(predictor, view, align=align).per_object for view in views], axis=0)
+            np.mean(
+                [getattr(evaluate(predictor, view, align=align), scores) for view in views],
+                axis=0,
+            )
             for predictor, align in zip(predictors, aligns, strict=True)
         ]
     except GraspStudioError as error:
@@ -122,6 +129,7 @@ def main() -> None:
         "yaws": args.yaws,
         "align": args.align,
         "align_method": args.align_method,
+        "masked": args.masked,
         "first_mean_iou": mean_over_categories(per_object[0], categories)[0],
         "second_mean_iou": mean_over_categories(per_object[1], categories)[0],
         "first_interval_95": interval(samples[:, 0]),

@@ -95,9 +95,11 @@ def test_yaws_are_scored_plain_and_aligned(tiny_dataset_zip: Path, tmp_path: Pat
     predictor = Predictor.from_checkpoint(checkpoint)
     views = [train.yawed(np.radians(a)) for a in (15.0, 45.0, 75.0)]
 
-    def score(align: str | None) -> tuple[list[float], float]:
+    def score(align: str | None, masked: bool = False) -> tuple[list[float], float]:
         per_view = [evaluate(predictor, v, align=align) for v in views]  # type: ignore[arg-type]
-        by_object = np.mean([r.per_object for r in per_view], axis=0)
+        by_object = np.mean(
+            [r.masked_per_object if masked else r.per_object for r in per_view], axis=0
+        )
         return [r.mean_iou for r in per_view], mean_over_categories(by_object, train.categories)[0]
 
     data_args = ("--data", str(tiny_dataset_zip), "--split", "train")
@@ -113,3 +115,9 @@ def test_yaws_are_scored_plain_and_aligned(tiny_dataset_zip: Path, tmp_path: Pat
     assert aligned["first_mean_iou"] == pytest.approx(plain)
     assert aligned["second_mean_iou"] == pytest.approx(score("rectangle")[1])
     assert aligned["second_mean_iou"] != pytest.approx(plain)
+    # An aligned prediction reaches only occupied voxels: --masked scores both sides so.
+    masked = _script("compare_networks.py", str(checkpoint), str(checkpoint), *data_args,
+                     "--yaws", "3", "--align", "second", "--masked")  # fmt: skip
+    assert masked["first_mean_iou"] == pytest.approx(score(None, masked=True)[1])
+    assert masked["first_mean_iou"] != pytest.approx(plain)
+    assert masked["second_mean_iou"] == pytest.approx(score("rectangle", masked=True)[1])
