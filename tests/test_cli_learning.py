@@ -39,11 +39,14 @@ def test_train_one_epoch_then_eval_json(tiny_dataset_zip: Path, tmp_path: Path) 
         "4",
         "--threads",
         "1",
+        "--yaw-probability",
+        "0.25",
     )
     assert trained.returncode == 0, trained.stderr
     checkpoint = out.with_name("tiny.safetensors")
     info = read_checkpoint_info(checkpoint)
     assert info.architecture == "unet" and info.epochs == 1 and info.split is not None
+    assert info.training["yaw_probability"] == 0.25
     assert "test_mean_iou" in info.metrics and "seconds_per_epoch" in info.metrics
     log = out.with_name("tiny.log.csv").read_text().splitlines()
     assert log[0].startswith("epoch,train_loss") and len(log) == 2
@@ -121,7 +124,13 @@ def _one_line_error(capsys: pytest.CaptureFixture[str], *args: str) -> str:
 
 @pytest.mark.parametrize(
     ("option", "value"),
-    [("--dropout", "1"), ("--ema-decay", "1"), ("--batch-size", "0"), ("--copies-per-epoch", "0")],
+    [
+        ("--dropout", "1"),
+        ("--ema-decay", "1"),
+        ("--batch-size", "0"),
+        ("--copies-per-epoch", "0"),
+        ("--yaw-probability", "1.5"),
+    ],
 )
 def test_bad_train_options_are_one_line_before_reading_data(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], option: str, value: str

@@ -36,6 +36,7 @@ def train(
     copies_per_epoch: int = 8,
     balance_categories: bool = False,
     weight_decay: float = 0.0,
+    yaw_probability: float = 0.5,
     shrink: float = 0.2,
     ema_decay: float = 0.998,
     dropout: float = 0.0,
@@ -69,6 +70,10 @@ def train(
             best validation category mean (the evaluation's score) instead of the object mean.
         weight_decay: Decoupled weight decay of the convolution weights (AdamW style: each
             step scales them by 1 - learning rate * weight_decay; 0: none, as the paper).
+        yaw_probability: Share of the samples also turned by an arbitrary yaw and voxelized
+            again, as the simulator shows objects (0: the paper's 8 symmetries only). The
+            fixed validation copies follow it too, so runs that differ in it choose their best
+            epoch on different validation grids.
         shrink: Arbitrary-yaw copies also scale the shorter axes by factors from [1-shrink, 1].
         ema_decay: Per-step decay of the weight average that is validated and saved (0: the
             trained weights, as in the paper).
@@ -100,6 +105,7 @@ def train(
         copies_per_epoch=copies_per_epoch,
         balance_categories=balance_categories,
         weight_decay=weight_decay,
+        yaw_probability=yaw_probability,
         shrink=shrink,
         ema_decay=ema_decay,
         dropout=dropout,
