@@ -21,8 +21,8 @@ Usage::
         checkpoints/unet.safetensors --split test --json
     python scripts/compare_networks.py checkpoints/resunet.safetensors \\
         checkpoints/resunet.safetensors --tta second --split val --json
-    python scripts/compare_networks.py checkpoints/resunet.safetensors \
-        checkpoints/resunet.safetensors --yaws 6 --align second --split val --json
+    python scripts/compare_networks.py checkpoints/resunet.safetensors \\
+        checkpoints/resunet.safetensors --yaws 6 --align second --masked --split val --json
 """
 
 from __future__ import annotations
@@ -90,10 +90,10 @@ def main() -> None:
         data = load_dataset(args.data)
         split = shared_recorded_split((args.first, args.second), data)
         subset = data.subset(split.indices(args.split))
-        # Element 0 is the models as stored, so without --orientations this is one view.
-        views = [subset.turned(e) for e in range(DIHEDRAL_ELEMENTS if args.orientations else 1)]
         if args.yaws:
             views = [subset.yawed(np.radians(a)) for a in in_between_yaws_degrees(args.yaws)]
+        else:  # element 0 is the models as stored: without --orientations, one view
+            views = [subset.turned(e) for e in range(DIHEDRAL_ELEMENTS if args.orientations else 1)]
         predictors = [
             Predictor.from_checkpoint(path, test_time_augmentation=args.tta in (side, "both"))
             for path, side in ((args.first, "first"), (args.second, "second"))
