@@ -45,6 +45,8 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    if args.yaws < 0:
+        raise SystemExit(f"error: --yaws must be 0 or more, got {args.yaws}")
 
     try:
         data = load_dataset(args.data)
@@ -53,8 +55,6 @@ def main() -> None:
         predictors = [Predictor.from_checkpoint(p) for p in args.checkpoints]
     except GraspStudioError as error:
         raise SystemExit(f"error: {error}") from None
-    if args.yaws < 0:
-        raise SystemExit(f"error: --yaws must be 0 or more, got {args.yaws}")
     views = [subset.turned(element) for element in range(DIHEDRAL_ELEMENTS)]
     yaw_degrees = in_between_yaws_degrees(args.yaws)
     yawed_views = [subset.yawed(np.radians(angle)) for angle in yaw_degrees]
