@@ -10,7 +10,15 @@ from grasp_studio.errors import GraspStudioError
 
 
 def _commands() -> dict[str, Callable[..., Any]]:
-    from grasp_studio.commands import finetune, learning, objects, planning, simulation, studio
+    from grasp_studio.commands import (
+        finetune,
+        learning,
+        objects,
+        planning,
+        simulation,
+        studio,
+        sweep,
+    )
 
     return {
         "train": learning.train,
@@ -19,7 +27,7 @@ def _commands() -> dict[str, Callable[..., Any]]:
         "objects": objects.objects,
         "app": studio.app,
         "trials": simulation.trials,
-        "sweep": simulation.sweep,
+        "sweep": sweep.sweep,
         "plan": planning.plan,
         "bench": planning.bench,
     }

@@ -427,7 +427,7 @@ def test_a_corrupt_checkpoint_is_refused_before_any_worker_starts(
 
 
 def test_sweep_plot_is_written_atomically_with_umask_permissions(tmp_path: Path) -> None:
-    from grasp_studio.commands.simulation import _plot_sweep
+    from grasp_studio.commands.sweep import _plot_sweep
 
     rows: dict[str, list[dict[str, object]]] = {
         "density": [{"value": 1.0, "success_rate": 0.9}, {"value": 0.5, "success_rate": 0.8}],
