@@ -1,0 +1,153 @@
+"""Three seeds of each sparse network: train them (resumable), then the spread and the ranking.
+
+Usage::
+
+    python scripts/train_seeds.py train --runs runs/seeds --data dataset.zip   # hours; resumable
+    python scripts/train_seeds.py summary --runs runs/seeds --data dataset.zip
+
+``train`` runs ``grasp-studio train`` with the shipped recipe for every (network, seed) in turn,
+resuming a run whose ``.state.pt`` exists, so killing it and starting it again loses at most one
+epoch. ``summary`` scores every finished run (the checkpoint keeps the best epoch by validation
+IoU) on its recorded split, then prints per network the mean, the spread and a 95 % t-interval
+over the seeds, and for each pair of networks the difference with a Welch 95 % interval.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import itertools
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from grasp_studio.training import TrainConfig
+
+NETWORKS = ("resunet", "unet", "encdec")
+SEEDS = (0, 1, 2)
+
+
+def run_stem(runs: Path, network: str, seed: int) -> Path:
+    """The ``--out`` stem of one run."""
+    return runs / f"sparse-{network}-s{seed}"
+
+
+def train(runs: Path, data: Path, *, epochs: int, threads: int) -> None:
+    """Train (or resume) every run in turn."""
+    runs.mkdir(parents=True, exist_ok=True)
+    for network, seed in itertools.product(NETWORKS, SEEDS):
+        stem = run_stem(runs, network, seed)
+        command = [
+            sys.executable, "-m", "grasp_studio", "train",
+            "--arch", f"sparse-{network}", "--seed", str(seed), "--epochs", str(epochs),
+            "--threads", str(threads), "--data", str(data), "--out", str(stem),
+        ]  # fmt: skip
+        if stem.with_name(stem.name + ".state.pt").exists():
+            command.append("--resume")
+        subprocess.run(command, check=True)
+
+
+def finished_epochs(stem: Path) -> int:
+    """Epochs in a run's log (0 when it has none)."""
+    log = stem.with_name(stem.name + ".log.csv")
+    if not log.exists():
+        return 0
+    with log.open() as handle:
+        return sum(1 for _ in csv.DictReader(handle))
+
+
+def score(stem: Path, data: Path) -> dict[str, float]:
+    """Validation and test IoU (category means) of a run's best checkpoint."""
+    from grasp_studio.checkpoints import recorded_split
+    from grasp_studio.dataset import load_dataset
+    from grasp_studio.evaluation import evaluate
+    from grasp_studio.predict import Predictor
+
+    checkpoint = stem.with_name(stem.name + ".safetensors")
+    predictor = Predictor.from_checkpoint(checkpoint, precision="fp32")
+    dataset = load_dataset(data)
+    split = recorded_split(checkpoint, predictor.info, dataset)
+    return {
+        name: evaluate(predictor, dataset.subset(split.indices(name))).mean_iou
+        for name in ("val", "test")
+    }
+
+
+def interval(values: np.ndarray) -> tuple[float, float]:
+    """95 % t-interval of the mean (NaN for fewer than two values)."""
+    if len(values) < 2:
+        return float("nan"), float("nan")
+    half = stats.t.ppf(0.975, len(values) - 1) * values.std(ddof=1) / np.sqrt(len(values))
+    return float(values.mean() - half), float(values.mean() + half)
+
+
+def welch(first: np.ndarray, second: np.ndarray) -> tuple[float, float, float]:
+    """Mean difference ``first − second`` and its Welch 95 % interval."""
+    difference = float(first.mean() - second.mean())
+    if len(first) < 2 or len(second) < 2:
+        return difference, float("nan"), float("nan")
+    var_first, var_second = first.var(ddof=1) / len(first), second.var(ddof=1) / len(second)
+    error = np.sqrt(var_first + var_second)
+    if error == 0:
+        return difference, difference, difference
+    freedom = (var_first + var_second) ** 2 / (
+        var_first**2 / (len(first) - 1) + var_second**2 / (len(second) - 1)
+    )
+    half = float(stats.t.ppf(0.975, freedom) * error)
+    return difference, difference - half, difference + half
+
+
+def summary(runs: Path, data: Path, *, epochs: int, as_json: bool) -> None:
+    """Score the finished runs and print the spread and the pairwise differences."""
+    scores: dict[str, dict[int, dict[str, float]]] = {}
+    for network, seed in itertools.product(NETWORKS, SEEDS):
+        stem = run_stem(runs, network, seed)
+        if finished_epochs(stem) >= epochs:
+            scores.setdefault(network, {})[seed] = score(stem, data)
+    if as_json:
+        print(json.dumps(scores))
+        return
+    for split in ("val", "test"):
+        print(f"{split} IoU (category mean, %), runs of {epochs} epochs")
+        for network, by_seed in scores.items():
+            values = 100 * np.array([result[split] for result in by_seed.values()])
+            low, high = interval(values)
+            spread = values.std(ddof=1) if len(values) > 1 else float("nan")
+            seeds = " ".join(f"s{seed} {100 * by_seed[seed][split]:.1f}" for seed in by_seed)
+            print(
+                f"  {network:<8} mean {values.mean():.1f} sd {spread:.1f} "
+                f"95% [{low:.1f}, {high:.1f}]  ({seeds})"
+            )
+        for first, second in itertools.combinations(scores, 2):
+            difference, low, high = welch(
+                100 * np.array([s[split] for s in scores[first].values()]),
+                100 * np.array([s[split] for s in scores[second].values()]),
+            )
+            print(
+                f"  {first} − {second}: {difference:+.1f} points, "
+                f"Welch 95% [{low:+.1f}, {high:+.1f}]"
+            )
+
+
+def main() -> None:
+    """Parse the command line and run ``train`` or ``summary``."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("action", choices=("train", "summary"))
+    parser.add_argument("--runs", type=Path, default=Path("runs/seeds"))
+    parser.add_argument("--data", type=Path, required=True)
+    parser.add_argument("--epochs", type=int, default=TrainConfig().epochs, help="the recipe's")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--json", action="store_true")
+    arguments = parser.parse_args()
+    if arguments.action == "train":
+        train(arguments.runs, arguments.data, epochs=arguments.epochs, threads=arguments.threads)
+    else:
+        summary(arguments.runs, arguments.data, epochs=arguments.epochs, as_json=arguments.json)
+
+
+if __name__ == "__main__":
+    main()
