@@ -59,7 +59,7 @@ class TrainConfig:
 
     # ``--arch`` as well as ``--architecture`` on the command line built from this class.
     architecture: Annotated[Architecture, tyro.conf.arg(aliases=("--arch",))] = "sparse-resunet"
-    epochs: int = 40
+    epochs: int = 20
     batch_size: int = 16
     learning_rate: float = 1e-3
     min_learning_rate: float = 0.5e-6
