@@ -91,32 +91,95 @@ class DenoiseResult:
         }
 
 
-def _plane_fit(patches: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per patch (n, k, 3): its centre and the unit normal of its PCA plane."""
-    centres = patches.mean(axis=1)
-    centred = patches - centres[:, None, :]
-    covariance = np.einsum("nki,nkj->nij", centred, centred) / patches.shape[1]
-    return centres, np.linalg.eigh(covariance)[1][:, :, 0]  # smallest eigenvalue's vector
+def _query(tree: cKDTree, points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` nearest tree points of each of ``points`` (on every core: each query is
+    independent, so the answer is the same as on one)."""
+    distances, index = tree.query(points, k=k, workers=-1)
+    return distances.reshape(len(points), k), index.reshape(len(points), k)
+
+
+def _inliers_from(distances: np.ndarray, std_ratio: float) -> np.ndarray:
+    """The statistical test on (n, 1 + neighbours) sorted neighbour distances (self first)."""
+    mean = distances[:, 1:].mean(axis=1)
+    return mean <= mean.mean() + std_ratio * mean.std()
+
+
+def _sum_rows(values: np.ndarray) -> np.ndarray:
+    """Σ of the rows of a (k, n) array, added in row order."""
+    total = values[0].copy()
+    for row in values[1:]:
+        total += row
+    return total
+
+
+def _project(points: np.ndarray, neighbour: np.ndarray, max_shift: float) -> np.ndarray:
+    """Each point moved onto the PCA plane of its rows ``neighbour`` (n, k) (capped move).
+
+    Computed per coordinate on (k, n) arrays, summed over k one neighbour after the other: the
+    same arithmetic, bit for bit, as the mean and ``einsum`` covariance of the (n, k, 3)
+    patches (whose sums run in that order), and several times faster. (``sum(axis=0)`` on the
+    (k, n) arrays may add in another order.)
+    """
+    k = neighbour.shape[1]
+    across = neighbour.T
+    centred, centres = [], []
+    for axis in range(3):
+        values = points[:, axis][across]  # (k, n)
+        centre = _sum_rows(values) / k
+        centres.append(centre)
+        centred.append(values - centre)
+    covariance = np.empty((len(points), 3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            products = centred[i] * centred[j]
+            covariance[:, i, j] = covariance[:, j, i] = _sum_rows(products) / k
+    normals = np.linalg.eigh(covariance)[1][:, :, 0]  # the smallest eigenvalue's vector
+    offset = np.einsum("ni,ni->n", points - np.stack(centres, axis=1), normals)
+    offset = np.clip(offset, -max_shift, max_shift)
+    return points - offset[:, None] * normals
 
 
 def statistical_inliers(points: np.ndarray, *, neighbours: int, std_ratio: float) -> np.ndarray:
     """(n,) bool: points whose mean distance to their neighbours is not an outlier's."""
     if neighbours < 1 or len(points) <= neighbours:
         return np.ones(len(points), dtype=bool)
-    distances, _ = cKDTree(points).query(points, k=neighbours + 1)
-    mean = distances[:, 1:].mean(axis=1)  # column 0 is the point itself
-    return mean <= mean.mean() + std_ratio * mean.std()
+    return _inliers_from(_query(cKDTree(points), points, neighbours + 1)[0], std_ratio)
 
 
 def project_to_surface(points: np.ndarray, *, neighbours: int, max_shift: float) -> np.ndarray:
     """Each point moved onto the PCA plane of its ``neighbours`` nearest points (capped move)."""
     if neighbours < 3 or len(points) <= neighbours:
         return points.copy()
-    _, index = cKDTree(points).query(points, k=neighbours)
-    centres, normals = _plane_fit(points[index])
-    offset = np.einsum("ni,ni->n", points - centres, normals)
-    offset = np.clip(offset, -max_shift, max_shift)
-    return points - offset[:, None] * normals
+    return _project(points, _query(cKDTree(points), points, neighbours)[1], max_shift)
+
+
+def _neighbours_among(
+    tree: cKDTree, points: np.ndarray, index: np.ndarray, kept: np.ndarray, k: int
+) -> np.ndarray:
+    """(m, k) the ``k`` nearest kept points of each kept point, as rows of ``points[kept]``.
+
+    ``index`` holds each point's nearest rows of ``points`` (at least ``k``, nearest first): a
+    kept point none of whose first ``k`` is dropped has its answer there; the others (about
+    a fifth) are asked again for more neighbours, until ``k`` of them are kept. The same rows,
+    in the same order, as a tree of the kept points gives (distance ties aside).
+    """
+    row_of = np.full(len(points), -1, dtype=np.int64)
+    row_of[kept] = np.arange(len(kept))
+    candidates = row_of[index[kept, :k]]
+    short = np.flatnonzero((candidates < 0).any(axis=1))
+    wanted = 2 * k
+    while len(short):
+        wanted = min(wanted, len(points))
+        more = row_of[_query(tree, points[kept[short]], wanted)[1]]
+        found = more >= 0
+        # Every point is asked for at last, so the k kept ones are there.
+        complete = (found.sum(axis=1) >= k) | (wanted == len(points))
+        done = short[complete]
+        # The first k kept neighbours, in distance order (a stable sort keeps the order).
+        order = np.argsort(~found[complete], axis=1, kind="stable")[:, :k]
+        candidates[done] = np.take_along_axis(more[complete], order, axis=1)
+        short, wanted = short[~complete], 2 * wanted
+    return candidates
 
 
 def denoise_points(
@@ -134,6 +197,7 @@ def denoise_points(
         returned as it is (nothing to clean it against).
     """
     config.validate()
+    ratio = config.outlier_std_ratio
     points = np.asarray(points, dtype=np.float64)
     source = np.arange(len(points))
     below = 0
@@ -142,15 +206,35 @@ def denoise_points(
         if above.any():
             below = int((~above).sum())
             source = source[above]
-    inliers = statistical_inliers(
-        points[source], neighbours=config.outlier_neighbours, std_ratio=config.outlier_std_ratio
+    cropped = points[source]
+    # One tree and one query serve both stages: the outlier test's neighbours are the first
+    # columns of the projection's, and the projection's among the kept points are mostly
+    # there too (see _neighbours_among).
+    test = config.outlier_neighbours >= 1 and len(cropped) > config.outlier_neighbours
+    wanted = max(
+        config.outlier_neighbours + 1 if test else 0,
+        config.surface_neighbours if config.surface_neighbours >= 3 else 0,
     )
+    tree, index = None, np.empty((len(cropped), 0), dtype=np.int64)
+    inliers = np.ones(len(cropped), dtype=bool)
+    if wanted and len(cropped) > 1:
+        tree = cKDTree(cropped)
+        distances, index = _query(tree, cropped, min(wanted, len(cropped)))
+        if test:
+            inliers = _inliers_from(distances[:, : config.outlier_neighbours + 1], ratio)
     outliers = int((~inliers).sum())
-    source = source[inliers]
+    kept_rows = np.flatnonzero(inliers)
+    source = source[kept_rows]
     kept = points[source]
-    cleaned = project_to_surface(
-        kept, neighbours=config.surface_neighbours, max_shift=config.max_shift
-    )
+    k = config.surface_neighbours
+    if k < 3 or len(kept) <= k:
+        cleaned = kept.copy()
+    else:
+        assert tree is not None
+        neighbour = (
+            index[:, :k] if outliers == 0 else _neighbours_among(tree, cropped, index, kept_rows, k)
+        )
+        cleaned = _project(kept, neighbour, config.max_shift)
     shift = float(np.linalg.norm(cleaned - kept, axis=1).mean()) if len(kept) else 0.0
     return DenoiseResult(
         points=cleaned,

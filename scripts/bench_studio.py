@@ -164,13 +164,17 @@ def bench_refresh(studio: Studio, repeats: int) -> dict[str, object]:
     return results
 
 
-# Waits (without blocking the page) until the node ``name`` is replaced, then two animation
-# frames (the frame that draws it has been rendered), and stores the wall-clock time.
-WATCH_NODE = """([name, previous]) => {
+# Waits (without blocking the page) until the node ``name`` is replaced in the page's scene
+# tree (a new message for it: the three.js object, and so its uuid, is reused when a node of
+# the same name is added again), then two animation frames (the frame that draws it has been
+# rendered), and stores the wall-clock time.
+WATCH_NODE = """(name) => {
     window.__benchDrawn = null;
+    const tree = window.__viserSceneTree;
+    const previous = tree.getState()[name]?.message;
     const check = () => {
-        const node = window.__viserMutable?.nodeRefFromName?.[name];
-        if (node && node.uuid !== previous) {
+        const node = tree.getState()[name];
+        if (node && node.message !== previous) {
             requestAnimationFrame(() => requestAnimationFrame(() => {
                 window.__benchDrawn = Date.now();
             }));
@@ -180,15 +184,13 @@ WATCH_NODE = """([name, previous]) => {
     };
     check();
 }"""
-NODE_UUID = "(name) => window.__viserMutable?.nodeRefFromName?.[name]?.uuid ?? null"
 # Added after every fan of a plan: its replacement means the whole new plan is in the page.
 PLAN_NODE = "/plan/axis"
 
 
 def page_refresh_ms(page: object, change: Callable[[], None]) -> float:
     """Milliseconds from ``change()`` to the page having drawn the new plan."""
-    previous = page.evaluate(NODE_UUID, PLAN_NODE)
-    page.evaluate(WATCH_NODE, [PLAN_NODE, previous])
+    page.evaluate(WATCH_NODE, PLAN_NODE)
     start = time.time() * 1e3
     change()
     page.wait_for_function("() => window.__benchDrawn !== null")

@@ -143,3 +143,25 @@ def test_the_first_sparse_block_sees_the_shape(architecture: str) -> None:
     sites = SparseVoxels.from_dense(grids.float())
     features = model.encoder[0](torch.ones(sites.n_sites, 1), sites)
     assert features.std(dim=0).min() > 1e-3
+
+
+@pytest.mark.parametrize("architecture", SPARSE_ARCHITECTURES)
+def test_folded_inference_path_equals_the_layers(architecture: str) -> None:
+    # Eval mode with gradients off folds the batch norms into the convolutions; with
+    # gradients on the layers run as written. Both must agree, also after the weights change.
+    torch.manual_seed(0)
+    model = build_network(architecture, base_width=4)  # type: ignore[arg-type]
+    grids = torch.from_numpy(np.random.default_rng(2).random((2, 1, 32, 32, 32)) < 0.05).float()
+    model.train()
+    model(grids)  # running statistics away from their initial 0 / 1
+    model.eval()
+    for step in range(2):
+        layers = model(grids).detach()
+        with torch.inference_mode():
+            folded = model(grids)
+        occupied = grids > 0
+        assert torch.allclose(folded[occupied], layers[occupied], atol=1e-4, rtol=1e-4)
+        if step == 0:  # an in-place update, as an optimizer makes: the folded weights follow
+            with torch.no_grad():
+                for parameter in model.parameters():
+                    parameter.mul_(1.1)

@@ -15,9 +15,20 @@ Only occupied voxels get a prediction: the graspable labels of the dataset are a
 occupied voxels, so an empty voxel is never graspable and its logit is :data:`EMPTY_LOGIT`.
 ``forward`` takes and returns dense grids, so the training, evaluation and prediction code is
 the same for both kinds of network; the dense grid is only the interface.
+
+Inference (eval mode with gradients off, as :class:`~grasp_studio.predict.Predictor` runs)
+takes a shorter path with the same result to float rounding: each batch norm that follows a
+convolution is folded into its weights and a bias, the others become one multiply-add, and a
+residual block's shortcut is added in its second convolution's matrix product. The folded
+weights are kept until a parameter or running statistic changes. Training, and evaluation with
+gradients on, run the layers as written.
 """
 
 from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from typing import Any
 
 import torch
 from torch import nn
@@ -28,10 +39,47 @@ from grasp_studio.networks.sparse_conv import (
     SparseVoxels,
     SubmanifoldConv3d,
     UpConv3d,
+    gather_matmul_inference,
 )
 
 # The logit of an empty voxel: probability ~1e-13, and no loss where the label is 0.
 EMPTY_LOGIT = -30.0
+
+
+def _inference(module: nn.Module) -> bool:
+    """Whether ``module`` runs the folded inference path: eval mode, gradients off."""
+    return not module.training and not torch.is_grad_enabled()
+
+
+def _folded(module: nn.Module, build: Callable[[], Any]) -> Any:
+    """``build()``'s tensors, kept on ``module`` until one of its parameters or buffers changes
+    (another tensor, or its version counter moved by an in-place update)."""
+    try:
+        key = tuple(
+            (t.data_ptr(), t._version)
+            for t in itertools.chain(module.parameters(), module.buffers())
+        )
+    except RuntimeError:  # inference tensors have no version counter: nothing to key on
+        return build()
+    cached = module.__dict__.get("_folded_cache")
+    if cached is None or cached[0] != key:
+        cached = (key, build())
+        module.__dict__["_folded_cache"] = cached
+    return cached[1]
+
+
+def _norm_affine(norm: nn.Module) -> tuple[torch.Tensor, torch.Tensor]:
+    """An eval-mode ``BatchNorm1d`` as ``x * scale + shift``."""
+    assert isinstance(norm, nn.BatchNorm1d)
+    assert norm.running_mean is not None and norm.running_var is not None
+    scale = norm.weight * torch.rsqrt(norm.running_var + norm.eps)
+    return scale, norm.bias - norm.running_mean * scale
+
+
+def _fold(weight: torch.Tensor, norm: nn.Module) -> tuple[torch.Tensor, torch.Tensor]:
+    """(offsets, in, out) weights of a convolution followed by ``norm``, and the bias, as one."""
+    scale, shift = _norm_affine(norm)
+    return weight * scale, shift
 
 
 class SparseBlock(nn.Module):
@@ -52,6 +100,17 @@ class SparsePlainBlock(SparseBlock):
         self.second_norm = nn.BatchNorm1d(out_channels)
 
     def forward(self, features: torch.Tensor, sites: SparseVoxels) -> torch.Tensor:
+        if _inference(self):
+            first, first_bias, second, second_bias = _folded(
+                self,
+                lambda: (
+                    *_fold(self.first.weight, self.first_norm),
+                    *_fold(self.second.weight, self.second_norm),
+                ),
+            )
+            neighbours = sites.neighbours()
+            x = gather_matmul_inference(features, neighbours, first, first_bias).relu_()
+            return gather_matmul_inference(x, neighbours, second, second_bias).relu_()
         x = torch.relu(self.first_norm(self.first(features, sites)))
         return torch.relu(self.second_norm(self.second(x, sites)))
 
@@ -83,7 +142,21 @@ class SparsePreActivationBlock(SparseBlock):
             else nn.Linear(in_channels, out_channels, bias=False)
         )
 
+    def _folded_weights(self) -> tuple[torch.Tensor | None, ...]:
+        scale, shift = _norm_affine(self.first_norm) if self.normalize_input else (None, None)
+        return (scale, shift, *_fold(self.first.weight, self.second_norm), self.second.weight)
+
     def forward(self, features: torch.Tensor, sites: SparseVoxels) -> torch.Tensor:
+        if _inference(self):
+            scale, shift, first, first_bias, second = _folded(self, self._folded_weights)
+            activated = (
+                features
+                if scale is None or shift is None
+                else torch.addcmul(shift, features, scale).relu_()
+            )
+            neighbours = sites.neighbours()
+            x = gather_matmul_inference(activated, neighbours, first, first_bias).relu_()
+            return gather_matmul_inference(x, neighbours, second, self.shortcut(features))
         activated = torch.relu(self.first_norm(features)) if self.normalize_input else features
         x = self.first(activated, sites)
         x = self.second(torch.relu(self.second_norm(x)), sites)
@@ -99,6 +172,10 @@ class SparseDown(nn.Module):
         self.norm = nn.BatchNorm1d(channels)
 
     def forward(self, features: torch.Tensor, sites: SparseVoxels) -> torch.Tensor:
+        if _inference(self):
+            weight, bias = _folded(self, lambda: _fold(self.conv.weight, self.norm))
+            children = sites.coarser()[1]
+            return gather_matmul_inference(features, children, weight, bias).relu_()
         return torch.relu(self.norm(self.conv(features, sites)))
 
 

@@ -24,10 +24,12 @@ Weights are stored as (offsets, in, out) with offset ``k = 9 i + 3 j + l`` for t
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -71,21 +73,23 @@ class SparseVoxels:
         b, x, y, z = self.coordinates.unbind(1)
         return ((b * side + x + pad) * side + y + pad) * side + z + pad
 
+    def _numpy_coordinates(self) -> np.ndarray:
+        # The tables are built in numpy: at these sizes a torch op's fixed cost is most of its
+        # time, and the numpy tables took a third of the time (zero-copy on the CPU).
+        return self.coordinates.detach().cpu().numpy()
+
+    def _as_tensor(self, table: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(table).to(self.coordinates.device)
+
     def neighbours(self) -> torch.Tensor:
         """(N, 27) row of each 3×3×3 neighbour, N where it is not active (the zero row)."""
         if self._neighbours is None:
             side = self.resolution + 2
-            device = self.coordinates.device
-            index_map = torch.full(
-                (self.batch_size * side**3,), self.n_sites, dtype=torch.int64, device=device
-            )
-            centres = self.flat_index(pad=1)
-            index_map[centres] = torch.arange(self.n_sites, device=device)
-            steps = torch.arange(-1, 2, device=device)
-            offsets = (
-                steps[:, None, None] * side**2 + steps[None, :, None] * side + steps[None, None, :]
-            ).reshape(-1)
-            self._neighbours = index_map[centres[:, None] + offsets[None, :]]
+            b, x, y, z = self._numpy_coordinates().T
+            centres = ((b * side + x + 1) * side + y + 1) * side + z + 1
+            index_map = np.full(self.batch_size * side**3, self.n_sites, dtype=np.int64)
+            index_map[centres] = np.arange(self.n_sites)
+            self._neighbours = self._as_tensor(index_map[centres[:, None] + _neighbour_steps(side)])
         return self._neighbours
 
     def coarser(self) -> tuple[SparseVoxels, torch.Tensor, torch.Tensor]:
@@ -96,32 +100,32 @@ class SparseVoxels:
             and, per fine site, the row of its parent times 8 plus its child offset.
         """
         if self._children is None:
-            coarse_resolution = self.resolution // 2
-            parent = self.coordinates.clone()
-            parent[:, 1:] //= 2
-            side = coarse_resolution
-            b, x, y, z = parent.unbind(1)
-            parent_flat = ((b * side + x) * side + y) * side + z
-            unique_flat, parent_row = torch.unique(parent_flat, return_inverse=True)
-            coarse_coordinates = torch.stack(
+            side = self.resolution // 2
+            b, x, y, z = self._numpy_coordinates().T
+            parent_flat = ((b * side + (x >> 1)) * side + (y >> 1)) * side + (z >> 1)
+            # A map of the coarse grid sorts and numbers the parents (as a unique would).
+            occupied = np.zeros(self.batch_size * side**3, dtype=bool)
+            occupied[parent_flat] = True
+            unique_flat = np.flatnonzero(occupied)
+            parent_row = (np.cumsum(occupied) - 1)[parent_flat]
+            coarse_coordinates = np.stack(
                 [
                     unique_flat // side**3,
                     unique_flat // side**2 % side,
                     unique_flat // side % side,
                     unique_flat % side,
                 ],
-                dim=1,
+                axis=1,
             )
-            odd = self.coordinates[:, 1:] % 2
-            child_offset = odd[:, 0] * 4 + odd[:, 1] * 2 + odd[:, 2]
-            slot = parent_row * CHILD_OFFSETS + child_offset
-            device = self.coordinates.device
-            table = torch.full(
-                (len(unique_flat) * CHILD_OFFSETS,), self.n_sites, dtype=torch.int64, device=device
+            slot = parent_row * CHILD_OFFSETS + (x & 1) * 4 + (y & 1) * 2 + (z & 1)
+            table = np.full(len(unique_flat) * CHILD_OFFSETS, self.n_sites, dtype=np.int64)
+            table[slot] = np.arange(self.n_sites)
+            coarse = SparseVoxels(self._as_tensor(coarse_coordinates), side, self.batch_size)
+            self._children = (
+                coarse,
+                self._as_tensor(table.reshape(-1, CHILD_OFFSETS)),
+                self._as_tensor(slot),
             )
-            table[slot] = torch.arange(self.n_sites, device=device)
-            coarse = SparseVoxels(coarse_coordinates, coarse_resolution, self.batch_size)
-            self._children = (coarse, table.view(-1, CHILD_OFFSETS), slot)
         return self._children
 
     def to_dense(self, features: torch.Tensor, *, fill: float = 0.0) -> torch.Tensor:
@@ -133,6 +137,15 @@ class SparseVoxels:
         dense = dense.index_copy(0, self.flat_index(), features)
         side = self.resolution
         return dense.view(self.batch_size, side, side, side, channels).permute(0, 4, 1, 2, 3)
+
+
+@functools.lru_cache(maxsize=8)
+def _neighbour_steps(side: int) -> np.ndarray:
+    """(27,) flat offsets of the 3×3×3 neighbours in a grid of ``side``³ (row-major)."""
+    steps = np.arange(-1, 2)
+    return (
+        steps[:, None, None] * side**2 + steps[None, :, None] * side + steps[None, None, :]
+    ).reshape(-1)
 
 
 def _gather_columns(features: torch.Tensor, table: torch.Tensor) -> torch.Tensor:
@@ -174,6 +187,23 @@ class _GatherMatmul(torch.autograd.Function):
         if ctx.needs_input_grad[0]:  # type: ignore[attr-defined]
             grad_features = ctx.backward_input(grad_output, weight)  # type: ignore[attr-defined]
         return grad_features, None, grad_weight, None
+
+
+def gather_matmul_inference(
+    features: torch.Tensor,
+    table: torch.Tensor,
+    weight: torch.Tensor,
+    bias: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """(M, out) = bias + Σ_k features[table[:, k]] @ weight[k], without autograd's bookkeeping.
+
+    The inference path (see :mod:`grasp_studio.networks.sparse`): ``bias`` is (out,) or an
+    (M, out) term added in the same matrix product (a residual block's shortcut).
+    """
+    columns = _gather_columns(features, table)
+    if bias is None:
+        return columns @ weight.flatten(0, 1)
+    return torch.addmm(bias, columns, weight.flatten(0, 1))
 
 
 def gather_matmul(
