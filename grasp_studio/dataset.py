@@ -11,6 +11,7 @@ by name instead of failing deep inside training.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -88,7 +89,9 @@ def _dataset_members(path: Path) -> dict[str, Callable[[], bytes | Path]]:
     if path.name.endswith((MODELS_SUFFIX, LABELS_SUFFIX)) and path.is_file():
         path = path.parent
     if path.is_dir():
-        return {p.name: (lambda p=p: p) for p in sorted(path.rglob("*.npy"))}
+        # functools.partial(Path, p) answers the path itself (a copy), as the zip's readers
+        # answer their bytes.
+        return {p.name: functools.partial(Path, p) for p in sorted(path.rglob("*.npy"))}
     try:
         names = [n for n in zip_member_names(path) if n.endswith(".npy") and "__MACOSX" not in n]
     except ArchiveError as error:
@@ -103,7 +106,7 @@ def _dataset_members(path: Path) -> dict[str, Callable[[], bytes | Path]]:
         except ArchiveError as error:
             raise DatasetError(str(error)) from None
 
-    return {Path(n).name: (lambda n=n: read(n)) for n in names}
+    return {Path(n).name: functools.partial(read, n) for n in names}
 
 
 def load_grid_array(name: str, content: bytes | Path) -> np.ndarray:
@@ -385,7 +388,8 @@ def augment(
         angle = float(rng.uniform(0.0, np.pi / 2))
         scale = None
         if shrink > 0:
-            scale = tuple(float(f) for f in rng.uniform(1.0 - shrink, 1.0, size=2))
+            first, second = rng.uniform(1.0 - shrink, 1.0, size=2)
+            scale = (float(first), float(second))
         occupancy, graspable = rotate_grids_about_z(
             occupancy, graspable, angle, rng=rng, shorter_axes_scale=scale
         )

@@ -76,7 +76,7 @@ def find_label_sets(folder: str | Path) -> list[tuple[Path, Path | None]]:
         raise LabelSetError(f"{folder}: not a folder of label sets")
     files = list_object_files(folder)
     labels = [p for p in files if p.name.endswith(LABEL_SUFFIX)]
-    objects = {}
+    objects: dict[str, Path] = {}
     for path in files:
         if not path.name.endswith(LABEL_SUFFIX):
             # Two files of one stem (mug.obj, mug.ply): the first in sorted order owns it.

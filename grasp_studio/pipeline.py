@@ -16,7 +16,7 @@ from grasp_studio.denoise import DenoiseConfig, DenoiseResult, denoise_points
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.grasp import FRANKA_LIKE, Grasp, GripperSpec
 from grasp_studio.planner import GraspPlan, PlannerConfig, PlanningError, plan_on_voxels
-from grasp_studio.predict import DEFAULT_THRESHOLD, Predictor
+from grasp_studio.predict import DEFAULT_THRESHOLD, GridPredictor
 from grasp_studio.voxelize import (
     DATASET_POINTS,
     VoxelGrid,
@@ -176,7 +176,7 @@ class PipelineResult:
 
 def run_pipeline(
     points: np.ndarray,
-    predictor: Predictor,
+    predictor: GridPredictor,
     *,
     table_z: float,
     threshold: float = DEFAULT_THRESHOLD,

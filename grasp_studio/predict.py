@@ -8,9 +8,10 @@ averages the network's probabilities over the 8 top-view symmetries it was train
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Protocol
 
 import numpy as np
 import torch
@@ -50,6 +51,16 @@ def resolve_device(device: str = "auto") -> torch.device:
     return torch.device(device)
 
 
+def to_channels_last_3d(model: GraspNet) -> GraspNet:
+    """Put ``model``'s 5-D weights in ``channels_last_3d`` layout (in place; returned too).
+
+    ``nn.Module.to`` takes ``memory_format`` (documented), but torch's type stubs leave it out
+    of every overload: the call goes through an untyped view of the method, here only.
+    """
+    move: Callable[..., GraspNet] = model.to
+    return move(memory_format=torch.channels_last_3d)
+
+
 def use_bf16(device: torch.device, precision: Precision) -> bool:
     """Decide whether bf16 autocast is used for ``precision`` on ``device``."""
     if precision == "fp32":
@@ -57,6 +68,22 @@ def use_bf16(device: torch.device, precision: Precision) -> bool:
     if device.type == "cuda":
         return precision == "bf16" or torch.cuda.is_bf16_supported()
     return precision == "bf16" or cpu_has_fast_bf16()
+
+
+class GridPredictor(Protocol):
+    """What the pipeline asks of a network: its name, and probabilities for one grid.
+
+    :class:`Predictor` is one; so is a wrapper in front of it (the studio's cache).
+    """
+
+    @property
+    def architecture(self) -> str:
+        """Architecture name of the network."""
+        ...
+
+    def predict(self, occupancy: np.ndarray) -> np.ndarray:
+        """Probabilities (R, R, R) for one occupancy grid (R, R, R)."""
+        ...
 
 
 @dataclass
@@ -90,7 +117,7 @@ class Predictor:
         """Load a checkpoint (see :func:`grasp_studio.checkpoints.load_checkpoint`)."""
         torch_device = resolve_device(device)
         model, info = load_checkpoint(path, device=torch_device)
-        model = model.to(memory_format=torch.channels_last_3d)
+        model = to_channels_last_3d(model)
         return cls(
             model=model,
             info=info,

@@ -152,6 +152,7 @@ def _generate(command: Generate) -> None:
             count = command.novel_per_category
         for seed in range(command.seed, command.seed + count):
             obj = generate_object(category, seed)
+            assert obj.mesh is not None  # generated objects are meshes
             mesh_path, _ = save_object(obj, command.out, file_type=command.file_type)
             rows.append(_describe(obj))
             files[obj.name] = mesh_path

@@ -134,6 +134,7 @@ class DenseGraspNet(GraspNet):
             decoder_in = widths[level] * (2 if self.uses_skips else 1)
             self.decoder.append(self.block(decoder_in, widths[level]))
         self.head = nn.Conv3d(widths[0], 1, kernel_size=1)
+        assert self.head.bias is not None  # Conv3d has a bias unless told bias=False
         nn.init.constant_(self.head.bias, PRIOR_LOGIT)
 
     def forward(self, occupancy: torch.Tensor) -> torch.Tensor:

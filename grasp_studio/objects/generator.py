@@ -93,7 +93,11 @@ def _tube(path: np.ndarray, radius: float | np.ndarray, sections: int = 16) -> t
 
 
 def _strip(
-    u: np.ndarray, low: np.ndarray, high: np.ndarray, z_low: np.ndarray, z_high: np.ndarray
+    u: np.ndarray,
+    low: np.ndarray,
+    high: np.ndarray,
+    z_low: np.ndarray | float,
+    z_high: np.ndarray | float,
 ) -> trimesh.Trimesh:
     """A closed slab lying along y: at ``y = u[i]`` it spans x ∈ [low, high], z ∈ [z_low, z_high].
 
@@ -172,7 +176,10 @@ def _mug(rng: np.random.Generator) -> list[Part]:
     ]
     body = _lathe(profile)
     z_span = (height * rng.uniform(0.15, 0.3), height * rng.uniform(0.75, 0.9))
-    wall_at = tuple(radius + (top - radius) * z / height for z in z_span)
+    wall_at = (
+        radius + (top - radius) * z_span[0] / height,
+        radius + (top - radius) * z_span[1] / height,
+    )
     reach = rng.uniform(0.022, 0.035)
     path = _handle_path(rng, wall_at, z_span, reach, inset=0.6 * wall)
     handle = _tube(path, rng.uniform(0.003, 0.0055))
@@ -505,6 +512,7 @@ def generate_object(category: str, seed: int, *, size: float | None = None) -> G
     """
     parts = generate_parts(category, seed)
     mesh = trimesh.util.concatenate([p.mesh for p in parts])
+    assert isinstance(mesh, trimesh.Trimesh)  # meshes concatenate to one mesh
     face_labels = np.concatenate([np.full(len(p.mesh.faces), p.graspable) for p in parts])
     part_names = tuple(name for p in parts for name in [p.name] * len(p.mesh.faces))
     object_size = physical_size(category, math.nan, override=size)

@@ -182,7 +182,7 @@ def save_labels(
     except TypeError as error:
         raise ObjectLoadError(f"label metadata is not JSON-serialisable ({error})") from None
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, **arrays)
+    np.savez_compressed(buffer, allow_pickle=False, **arrays)
     return atomic_write_bytes(Path(path), buffer.getvalue())
 
 
@@ -305,12 +305,15 @@ def save_object(
         raise ObjectLoadError(f"{obj.name}: only mesh objects can be saved as mesh files")
     folder = Path(folder)
     data = obj.mesh.export(file_type=file_type)
-    mesh_path = atomic_write_bytes(
-        folder / f"{obj.name}.{file_type}", data if isinstance(data, bytes) else data.encode()
-    )
+    if isinstance(data, str):
+        data = data.encode()
+    if not isinstance(data, bytes):  # trimesh answers a dict of files for some formats
+        raise ObjectLoadError(f"{obj.name}: a .{file_type} export is several files, not one")
+    mesh_path = atomic_write_bytes(folder / f"{obj.name}.{file_type}", data)
     if obj.face_labels is None:
         return mesh_path, None
     points, labels = obj.sample_points(label_points, seed=0)
+    assert labels is not None  # the face labels label every sample
     # The fingerprint of the mesh as it will be loaded: reading a file merges duplicate
     # vertices, so the object in memory may count more than its file gives back.
     from grasp_studio.objects.loading import load_object

@@ -307,6 +307,8 @@ def vhacd_collision_model(
 
             atomic_write(hull_file, decompose)
     pieces = trimesh.load(hull_file, force="mesh", process=False)
+    if not isinstance(pieces, trimesh.Trimesh):
+        raise SceneError(f"{hull_file}: the convex pieces do not read back as one mesh")
     # Mass properties from the original solid where it is watertight, else from the hulls.
     solid = mesh if mesh.is_watertight else pieces
     centre = np.asarray(solid.center_mass, dtype=np.float64)

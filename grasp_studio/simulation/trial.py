@@ -194,6 +194,7 @@ def run_trial(
         if grasp is None and len(points) == 0:
             failure, message = "no_graspable_part", "the cameras saw no point of the object"
         elif grasp is None:
+            assert predictor is not None  # checked on entry: no grasp means a predictor
             try:
                 pipeline = run_pipeline(
                     points,
@@ -212,7 +213,7 @@ def run_trial(
                 failure = _PLANNING_FAILURES[pipeline.error.reason]
                 message = str(pipeline.error)
             elif pipeline is not None:
-                grasp = pipeline.plan.grasp
+                grasp = pipeline.grasp
         plan_ms = (time.perf_counter() - tick) * 1e3
         report(0.5)
 

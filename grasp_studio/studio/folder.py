@@ -12,13 +12,14 @@ they changed), the progress line ("12 of 40 labelled") and the status list.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import io
 import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -28,7 +29,7 @@ from grasp_studio.files import atomic_write_bytes, atomic_write_text
 from grasp_studio.label_sets import label_set_grids, load_label_set
 from grasp_studio.objects import check_name
 from grasp_studio.studio import StudioError
-from grasp_studio.studio.panels import guarded
+from grasp_studio.studio.panels import Hotkey, guarded
 
 if TYPE_CHECKING:
     from grasp_studio.studio.catalogue import CatalogueEntry
@@ -170,7 +171,7 @@ class FolderPanel:
         gui = view.client.gui
         with view.gui.tabs.add_tab("Folder"):
             with gui.add_folder("Objects", expand_by_default=True):
-                handles = {
+                handles: dict[str, Any] = {
                     "folder_previous": gui.add_button("Previous (P)"),
                     "folder_next": gui.add_button("Next (N)", color="orange"),
                 }
@@ -188,9 +189,13 @@ class FolderPanel:
         handles["folder_previous"].on_click(guarded(view, lambda: self.step(-1), "Previous"))
         handles["folder_next"].on_click(guarded(view, lambda: self.step(1), "Next"))
         handles["folder_export"].on_click(guarded(view, self.export, "Export failed"))
-        for label, key, step in (("Next object", "N", 1), ("Previous object", "P", -1)):
+        steps: tuple[tuple[str, Hotkey, int], ...] = (
+            ("Next object", "N", 1),
+            ("Previous object", "P", -1),
+        )
+        for label, key, step in steps:
             command = gui.add_command(label, hotkey=key)
-            command.on_trigger(guarded(view, lambda step=step: self.step(step), label))
+            command.on_trigger(guarded(view, functools.partial(self.step, step), label))
 
     def progress(self) -> FolderProgress:
         """The folder's objects as the studio lists them now (uploads included)."""

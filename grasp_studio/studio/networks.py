@@ -43,6 +43,11 @@ class CachingPredictor:
     def __getattr__(self, name: str) -> Any:
         return getattr(self.predictor, name)
 
+    @property
+    def architecture(self) -> str:
+        """Architecture name of the wrapped network."""
+        return self.predictor.architecture
+
     def predict(self, occupancy: np.ndarray) -> np.ndarray:
         """Probabilities for ``occupancy``, from the cache when the same grid was seen."""
         grid = np.ascontiguousarray(occupancy)

@@ -119,14 +119,15 @@ class Painter:
             self._stroke_value = (
                 gui.brush_class.value == BRUSH_CLASSES[0] if value is None else value
             )
-            self._last_screen_pos = tuple(start_screen_pos)
+            self._last_screen_pos = (float(start_screen_pos[0]), float(start_screen_pos[1]))
             session.labels.begin_stroke()
         if self._stroke is None:
             return changed
         if phase in ("start", "update"):
             radius = float(gui.brush_size.value)
-            hit = self._stroke.segment(self._last_screen_pos, tuple(end_screen_pos), radius)
-            self._last_screen_pos = tuple(end_screen_pos)
+            end = (float(end_screen_pos[0]), float(end_screen_pos[1]))
+            hit = self._stroke.segment(self._last_screen_pos, end, radius)
+            self._last_screen_pos = end
             changed = session.labels.paint(session.source_index[hit], self._stroke_value)
             if len(changed):
                 self.recolor_points()

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -23,6 +23,11 @@ from grasp_studio.studio.painting import BRUSH_CLASSES
 
 if TYPE_CHECKING:
     from grasp_studio.studio.view import ClientView
+
+# The studio's keyboard shortcuts (listed under Ctrl+K): the keys and modifiers they use, a
+# subset of what viser's command palette takes.
+Hotkey = Literal["B", "E", "G", "I", "N", "P", "Z"]
+Modifier = Literal["cmd/ctrl", "cmd/ctrl+shift"]
 
 DEFAULT_POINT_SIZE_MM = 2.0
 SHORTCUTS = """**Mouse** — drag: orbit · Shift+drag on the object: paint ·
@@ -224,7 +229,7 @@ def bind_panels(view: ClientView) -> None:
 def bind_commands(view: ClientView) -> None:
     """Keyboard commands (also listed under Ctrl+K)."""
     painter = view.painter
-    commands = [
+    commands: list[tuple[str, Hotkey, Modifier | None, Callable[[], object]]] = [
         ("Undo stroke", "Z", "cmd/ctrl", painter.undo),
         ("Redo stroke", "Z", "cmd/ctrl+shift", painter.redo),
         ("Toggle paint mode", "B", None, painter.toggle_paint_mode),

@@ -13,6 +13,7 @@ Display toggles only change visibility: nothing is sent again.
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -134,11 +135,12 @@ class PlanView:
             precision="float32",
         )
         for c, centroid in enumerate(plan.centroids):
+            red, green, blue = (int(v) for v in CLUSTER_COLORS[c % len(CLUSTER_COLORS)])
             scene.add_icosphere(
                 f"/plan/centroids/{c}",
                 radius=0.004,
                 position=tuple(centroid),
-                color=tuple(int(v) for v in CLUSTER_COLORS[c % len(CLUSTER_COLORS)]),
+                color=(red, green, blue),
             )
         length = fan_length(plan.object_points, plan.gripper.approach_distance)
         for c in range(m):
@@ -230,13 +232,16 @@ class PlanView:
                         f"Fan {c}", c not in self.hidden_fans
                     )
                     toggle.on_update(
-                        guarded(self.view, lambda c=c, t=toggle: self._set_fan(c, t.value), "Fan")
+                        guarded(self.view, functools.partial(self._fan_toggled, c, toggle), "Fan")
                     )
                     self.fan_toggles.append(toggle)
         for c, toggle in enumerate(self.fan_toggles):
             label = f"Fan {c} (chosen)" if c == chosen else f"Fan {c}"
             if toggle.label != label:
                 toggle.label = label
+
+    def _fan_toggled(self, c: int, toggle: Any) -> None:
+        self._set_fan(c, bool(toggle.value))
 
     def _set_fan(self, c: int, shown: bool) -> None:
         if shown:

@@ -149,7 +149,7 @@ def taught_network_name(path: Path) -> str:
 def register_taught_networks(registry: NetworkRegistry, folder: Path) -> list[str]:
     """Add the taught checkpoints of ``folder`` (those whose metadata names a parent) to the
     registry, each once; returns the names of those added."""
-    added = []
+    added: list[str] = []
     if not folder.is_dir():
         return added
     known = {path.resolve() for path in registry.checkpoints.values()}
@@ -231,7 +231,7 @@ class Teacher:
         self._last_progress = 0.0
         gui = view.client.gui
         with view.gui.tabs.add_tab("Teach"):
-            handles = {
+            handles: dict[str, Any] = {
                 "teach": gui.add_button(
                     "Teach from saved labels",
                     color="orange",

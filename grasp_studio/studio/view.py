@@ -20,7 +20,7 @@ from __future__ import annotations
 import threading
 import traceback
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import viser
 
@@ -92,7 +92,7 @@ class ClientView:
         except GraspStudioError:
             pass
 
-    def notify(self, title: str, body: str, *, color: str | None = None) -> Any:
+    def notify(self, title: str, body: str, *, color: Literal["green", "red"] | None = None) -> Any:
         """A notification in this tab only."""
         return self.client.add_notification(
             title, body, color=color, auto_close_seconds=8.0 if color != "red" else None

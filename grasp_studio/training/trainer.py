@@ -48,7 +48,7 @@ from grasp_studio.errors import GraspStudioError
 from grasp_studio.evaluation import iou_per_object, mean_over_categories
 from grasp_studio.files import atomic_write
 from grasp_studio.networks import GraspNet, build_network
-from grasp_studio.predict import Precision, resolve_device, use_bf16
+from grasp_studio.predict import Precision, resolve_device, to_channels_last_3d, use_bf16
 from grasp_studio.training.config import TrainConfig, output_paths
 from grasp_studio.training.objectives import make_loss, warmed_up_average
 
@@ -167,7 +167,7 @@ class Trainer:
         self.bf16 = not self.model.sparse and use_bf16(self.device, config.precision)  # type: ignore[arg-type]
         if config.init_from:
             self._load_initial_weights(Path(config.init_from))
-        self.model.to(self.device, memory_format=torch.channels_last_3d)
+        to_channels_last_3d(self.model.to(self.device))
         # The average starts as a copy; with use_buffers the batch-norm statistics follow too.
         self.average = (
             AveragedModel(
