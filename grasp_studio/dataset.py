@@ -28,6 +28,7 @@ from grasp_studio.archives import (
 )
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.resources import missing_dataset_hint
+from grasp_studio.rotations import yaw_matrix
 from grasp_studio.voxelize import GRID_RESOLUTION, grid_transform_for, voxelize_points
 
 MODELS_SUFFIX = "_point_cloud_models.npy"
@@ -344,10 +345,8 @@ def rotate_grids_about_z(
     points = occupied + 0.5
     if rng is not None:  # sub-voxel jitter: varies the rounding like a real re-scan
         points = points + rng.uniform(-0.2, 0.2, size=points.shape)
-    c, s = np.cos(angle), np.sin(angle)
     centre = np.array([r / 2.0, r / 2.0, 0.0])
-    rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    points = (points - centre) @ rotation.T + centre
+    points = (points - centre) @ yaw_matrix(angle).T + centre
     if shorter_axes_scale is not None:
         if not all(0.0 < f <= 1.0 for f in shorter_axes_scale):
             raise ValueError(f"shorter-axis scales must be in (0, 1], got {shorter_axes_scale}")

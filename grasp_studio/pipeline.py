@@ -15,7 +15,14 @@ import numpy as np
 from grasp_studio.denoise import DenoiseConfig, DenoiseResult, denoise_points
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.grasp import FRANKA_LIKE, Grasp, GripperSpec
-from grasp_studio.planner import GraspPlan, PlannerConfig, PlanningError, plan_on_voxels
+from grasp_studio.planner import (
+    GraspPlan,
+    PlanAttempt,
+    PlannerConfig,
+    PlanningError,
+    SourcedAttempt,
+    plan_on_voxels,
+)
 from grasp_studio.predict import DEFAULT_THRESHOLD, GridPredictor
 from grasp_studio.voxelize import (
     DATASET_POINTS,
@@ -89,7 +96,7 @@ class PipelineResult:
             :func:`select_graspable_voxels`).
         table_z: Table height given to the planner.
         architecture: Network that predicted.
-        plan: The grasp plan, or None when planning failed.
+        plan: The grasp plan, or None when planning failed (or was not asked for).
         error: The :class:`PlanningError` when planning failed (``error.reason`` says why).
         timings: Wall-clock milliseconds: ``denoise_ms``, ``voxelize_ms``, ``predict_ms``,
             ``plan_ms``, ``total_ms``.
@@ -100,7 +107,8 @@ class PipelineResult:
         denoise: What the cleaning stage dropped and moved (None: not run).
         graspable_source: What the plan stood on: ``"learned"`` (the network's voxels),
             ``"fallback"`` (they gave no grasp; the geometric fallback was planned on) or
-            ``"geometry"`` (geometry only); see :mod:`grasp_studio.planner.fallback`.
+            ``"geometry"`` (geometry only), see :mod:`grasp_studio.planner.fallback`; or
+            ``"labels"``: given labels, planned on by the caller (the studio's painted ones).
         learned_voxels: (32, 32, 32) bool, the network's graspable voxels (equal to
             ``graspable_voxels`` unless geometry was planned on).
         learned_error: Why the learned voxels gave no grasp, when the fallback was tried.
@@ -186,6 +194,7 @@ def run_pipeline(
     network_points: int = DATASET_POINTS,
     best_guess_fraction: float = BEST_GUESS_FRACTION,
     denoise: DenoiseConfig | None = DenoiseConfig(),
+    plan: bool = True,
 ) -> PipelineResult:
     """Points → cleaned points → occupancy grid → graspable voxels → grasp plan.
 
@@ -207,6 +216,8 @@ def run_pipeline(
         best_guess_fraction: When no voxel reaches ``threshold``, plan on those within this
             fraction of the highest probability (see :func:`select_graspable_voxels`); 0: off.
         denoise: Cleaning before voxelizing (:mod:`grasp_studio.denoise`); None: none.
+        plan: False stops after the prediction (``plan`` and ``error`` None, ``plan_ms`` 0):
+            for a caller that plans on labels of its own instead.
 
     Returns:
         The result; a failed plan is reported in ``result.error``, not raised.
@@ -239,15 +250,18 @@ def run_pipeline(
         best_guess_fraction=best_guess_fraction,
     )
     object_points = np.asarray(points, dtype=np.float64)
-    sourced = plan_on_voxels(
-        object_points,
-        grid,
-        graspable_voxels,
-        table_z=table_z,
-        gripper=gripper,
-        config=planner,
-        seed=seed,
-    )
+    if plan:
+        sourced = plan_on_voxels(
+            object_points,
+            grid,
+            graspable_voxels,
+            table_z=table_z,
+            gripper=gripper,
+            config=planner,
+            seed=seed,
+        )
+    else:
+        sourced = SourcedAttempt(PlanAttempt(None, None, 0.0), "learned", graspable_voxels)
     attempt = sourced.attempt
     point_mask = sourced.voxels.reshape(-1)[grid.point_index]
     clocks.append((time.perf_counter(), time.process_time()))

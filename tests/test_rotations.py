@@ -40,6 +40,13 @@ def test_quaternion_orders_and_matrices_round_trip() -> None:
         np.testing.assert_allclose(pose7_to_matrix(matrix_to_pose7(pose)), pose, atol=1e-12)
 
 
+def test_a_quaternion_is_normalised_before_it_becomes_a_matrix() -> None:
+    # viser's camera reports a quaternion that is unit only to float32 precision.
+    rotation = wxyz_to_matrix(np.array([0.3, -0.5, 0.2, 0.7]))
+    np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(wxyz_to_matrix(matrix_to_wxyz(rotation)), rotation, atol=1e-12)
+
+
 def test_identity_is_w_first() -> None:
     np.testing.assert_array_equal(matrix_to_wxyz(np.eye(3)), [1.0, 0, 0, 0])
 

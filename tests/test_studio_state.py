@@ -16,7 +16,7 @@ from grasp_studio.objects import generate_object, load_labels
 from grasp_studio.simulation import Replay, degrade_points
 from grasp_studio.studio.colors import histogram_image, score_range
 from grasp_studio.studio.drawing import fan_length, fan_lines, gripper_parts
-from grasp_studio.studio.jobs import grasp_in_placement
+from grasp_studio.studio.jobs import compute_pipeline, grasp_in_placement
 from grasp_studio.studio.label_state import LabelState
 from grasp_studio.studio.networks import CachingPredictor, NetworkRegistry
 from grasp_studio.studio.replay_cursor import ReplayCursor
@@ -24,11 +24,10 @@ from grasp_studio.studio.runner import LatestOnlyRunner
 from grasp_studio.studio.selection import (
     CameraView,
     StrokeSelector,
-    matrix_to_quaternion,
     project_points,
-    quaternion_to_matrix,
 )
 from grasp_studio.studio.session import (
+    PipelineRequest,
     StudioSession,
     perturb_points,
     transfer_labels,
@@ -46,12 +45,6 @@ def sphere_points(n: int = 4000, radius: float = 0.05, seed: int = 0) -> np.ndar
 
 
 # --- selection --------------------------------------------------------------------------
-
-
-def test_quaternion_round_trip() -> None:
-    rotation = quaternion_to_matrix(np.array([0.3, -0.5, 0.2, 0.7]))
-    assert np.allclose(rotation @ rotation.T, np.eye(3))
-    assert np.allclose(quaternion_to_matrix(matrix_to_quaternion(rotation)), rotation)
 
 
 def test_projection_centre_and_axes() -> None:
@@ -387,6 +380,33 @@ def test_caching_predictor_runs_the_network_once_per_grid() -> None:
     worker.join()
     assert seen_elsewhere == [False]
     assert first.shape == (32, 32, 32) and np.isfinite(first).all()
+
+
+def test_planning_on_painted_labels_plans_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    if not RESUNET.is_file():
+        pytest.skip("no trained checkpoint")
+    import grasp_studio.planner.on_labels as on_labels
+
+    plans: list[int] = []
+    plan_grasp = on_labels.plan_grasp
+
+    def counted(*args: object, **kwargs: object) -> object:
+        plans.append(1)
+        return plan_grasp(*args, **kwargs)
+
+    monkeypatch.setattr(on_labels, "plan_grasp", counted)
+    points, labels = generate_object("mug", 0).sample_points(6000, seed=0)
+    assert labels is not None
+    request = PipelineRequest(1, points, "Res-U-Net", 0.5, 0, 0, plan_labels=labels)
+    registry = NetworkRegistry({"Res-U-Net": RESUNET})
+    result = compute_pipeline(request, registry, 0.0)
+    assert len(plans) == 1 and result.graspable_source == "labels"
+    assert result.plan is not None and result.timings["plan_ms"] > 0
+    assert result.network_probabilities.shape == (32, 32, 32)  # the prediction still shown
+    # Without painted labels: planned once on the prediction.
+    plans.clear()
+    compute_pipeline(PipelineRequest(2, points, "Res-U-Net", 0.5, 0, 0), registry, 0.0)
+    assert len(plans) == 1
 
 
 def make_replay(frames: int = 31) -> Replay:

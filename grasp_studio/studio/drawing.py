@@ -13,8 +13,8 @@ import numpy as np
 import trimesh
 
 from grasp_studio.grasp import FRANKA_LIKE, GripperSpec
+from grasp_studio.rotations import matrix_to_wxyz
 from grasp_studio.studio.colors import label_colors, map_colors
-from grasp_studio.studio.selection import matrix_to_quaternion
 from grasp_studio.studio.session import StudioSession
 
 GRIPPER_COLOR = (150, 156, 170)
@@ -173,7 +173,7 @@ def set_pose(handle: Any, pose: np.ndarray) -> None:
     pose = np.asarray(pose, dtype=np.float64)
     if pose.shape == (4, 4):
         handle.position = tuple(pose[:3, 3])
-        handle.wxyz = tuple(matrix_to_quaternion(pose[:3, :3]))
+        handle.wxyz = tuple(matrix_to_wxyz(pose[:3, :3]))
     else:
         handle.position = tuple(pose[:3])
         handle.wxyz = tuple(pose[3:7])

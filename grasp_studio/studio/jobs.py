@@ -7,6 +7,7 @@ simulator) to a :class:`~grasp_studio.studio.session.PipelineRequest` or the ses
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -14,6 +15,7 @@ import numpy as np
 
 from grasp_studio.grasp import Grasp
 from grasp_studio.objects.records import GraspObject
+from grasp_studio.rotations import yaw_matrix
 from grasp_studio.studio import StudioError
 from grasp_studio.studio.networks import NetworkRegistry
 from grasp_studio.studio.session import PipelineRequest, StudioSession
@@ -31,7 +33,7 @@ def compute_pipeline(request: PipelineRequest, registry: NetworkRegistry, table_
 
     With ``request.plan_labels`` the grasp is planned on the painted graspable points instead
     of the predicted ones (the prediction is still shown): what would the planner do with
-    perfect labels?
+    perfect labels? The planner runs once either way.
 
     Returns:
         The :class:`~grasp_studio.pipeline.PipelineResult` (a failed plan is in ``.error``).
@@ -48,15 +50,34 @@ def compute_pipeline(request: PipelineRequest, registry: NetworkRegistry, table_
         threshold=request.threshold,
         planner=config,
         seed=request.seed,
+        plan=request.plan_labels is None,
     )
     result = dataclasses.replace(result, prediction_cached=predictor.last_answer_cached())
     if request.plan_labels is None:
         return result
+    cpu_start = time.process_time()
     attempt = plan_on_labels(
         request.points, request.plan_labels, table_z=table_z, config=config, seed=request.seed
     )
-    timings = {**result.timings, "plan_ms": attempt.plan_ms}
-    return dataclasses.replace(result, plan=attempt.plan, error=attempt.error, timings=timings)
+    cpu_ms = (time.process_time() - cpu_start) * 1e3
+    timings = {
+        **result.timings,
+        "plan_ms": attempt.plan_ms,
+        "total_ms": result.timings["total_ms"] + attempt.plan_ms,
+    }
+    cpu_timings = {
+        **result.cpu_timings,
+        "plan_ms": cpu_ms,
+        "total_ms": result.cpu_timings["total_ms"] + cpu_ms,
+    }
+    return dataclasses.replace(
+        result,
+        plan=attempt.plan,
+        error=attempt.error,
+        graspable_source="labels",
+        timings=timings,
+        cpu_timings=cpu_timings,
+    )
 
 
 def grasp_in_placement(grasp: Grasp, placement: dict[str, float], table_z: float) -> Grasp:
@@ -68,10 +89,7 @@ def grasp_in_placement(grasp: Grasp, placement: dict[str, float], table_z: float
             :func:`grasp_studio.simulation.trial.object_placement`).
         table_z: Table height of the trial.
     """
-    yaw = placement["yaw"]
-    rotation = np.array(
-        [[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0.0, 0.0, 1.0]]
-    )
+    rotation = yaw_matrix(placement["yaw"])
     offset = np.array([placement["x"], placement["y"], table_z])
     return Grasp(
         position=rotation @ grasp.position + offset,

@@ -15,43 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import minimum_filter
 
+from grasp_studio.rotations import matrix_to_wxyz, wxyz_to_matrix
+
 # Steepest surface (depth change per lateral distance, ~63°) still counted as one surface.
 _MAX_SLOPE = 2.0
 # The z-buffer cell is this many times the mean on-screen spacing of the points: small enough
 # to separate front from back, large enough that no front-surface cell is empty.
 _CELL_SPACING_FACTOR = 2.0
-
-
-def quaternion_to_matrix(wxyz: np.ndarray) -> np.ndarray:
-    """3×3 rotation matrix of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = np.asarray(wxyz, dtype=np.float64) / np.linalg.norm(wxyz)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def matrix_to_quaternion(rotation: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of a 3×3 rotation matrix."""
-    m = np.asarray(rotation, dtype=np.float64)
-    trace = m[0, 0] + m[1, 1] + m[2, 2]
-    if trace > 0:
-        s = 2.0 * np.sqrt(trace + 1.0)
-        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
-    else:
-        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-    quaternion = np.asarray(q)
-    return quaternion / np.linalg.norm(quaternion)
 
 
 @dataclass(frozen=True)
@@ -106,7 +76,7 @@ class CameraView:
         right /= np.linalg.norm(right)
         down = np.cross(forward, right)
         rotation = np.column_stack([right, down, forward])
-        return cls(np.asarray(position, float), matrix_to_quaternion(rotation), fov, width, height)
+        return cls(np.asarray(position, float), matrix_to_wxyz(rotation), fov, width, height)
 
 
 def project_points(points: np.ndarray, view: CameraView) -> tuple[np.ndarray, np.ndarray]:
@@ -120,7 +90,7 @@ def project_points(points: np.ndarray, view: CameraView) -> tuple[np.ndarray, np
         ``(uv (N, 2) in [0, 1]² for points in view, depth (N,))``; depth ≤ 0 is behind the
         camera (its uv is meaningless).
     """
-    camera_points = (np.asarray(points, dtype=np.float64) - view.position) @ quaternion_to_matrix(
+    camera_points = (np.asarray(points, dtype=np.float64) - view.position) @ wxyz_to_matrix(
         view.wxyz
     )
     depth = camera_points[:, 2]
