@@ -3,9 +3,9 @@
 A *label set* is a ``.labels.npz`` (see :mod:`grasp_studio.objects.labels`) beside the mesh or
 point cloud it belongs to, or a label file alone (the studio keeps those of read-only objects in
 its own folder; the file holds the points it labels). :func:`load_label_set` refuses, in one
-line naming the file, labels of another length than their object's points or faces and labels
-whose points do not lie on their object (another object's labels). :func:`label_set_grids`
-voxelizes a set as the pipeline voxelizes what it predicts on.
+line naming the file, labels that do not fit their object (the check of
+:func:`grasp_studio.objects.labels.check_labels_fit`) and labels with nothing graspable.
+:func:`label_set_grids` voxelizes a set as the pipeline voxelizes what it predicts on.
 """
 
 from __future__ import annotations
@@ -22,13 +22,6 @@ from grasp_studio.errors import GraspStudioError
 
 if TYPE_CHECKING:
     from grasp_studio.dataset import GraspDataset
-
-# Label points may lie up to this many voxels from the object's surface and still count as
-# its labels: the studio's samples and a re-sampled surface differ by well under one voxel,
-# another object's points lie many voxels off somewhere.
-FIT_TOLERANCE_VOXELS = 1.5
-# Share of the label points (and of the object's surface) that must be that close.
-FIT_QUANTILE = 0.95
 
 
 class LabelSetError(GraspStudioError):
@@ -84,14 +77,6 @@ def find_label_sets(folder: str | Path) -> list[tuple[Path, Path | None]]:
     return [(label, objects.get(label.name[: -len(LABEL_SUFFIX)])) for label in labels]
 
 
-def _surface_distance_quantile(points: np.ndarray, reference: np.ndarray) -> float:
-    """The :data:`FIT_QUANTILE` quantile of the distance from ``points`` to ``reference``."""
-    from scipy.spatial import cKDTree
-
-    distances, _ = cKDTree(reference).query(points)
-    return float(np.quantile(distances, FIT_QUANTILE))
-
-
 def load_label_set(label_path: str | Path, object_path: str | Path | None = None) -> LabelSet:
     """Read one label set and check that it labels its object.
 
@@ -101,12 +86,12 @@ def load_label_set(label_path: str | Path, object_path: str | Path | None = None
             points are the object).
 
     Raises:
-        LabelSetError: an unreadable file, labels of another length than the object's points
-            or faces, or points that do not lie on the object (another object's labels); the
-            message is one line and names the label file.
+        LabelSetError: an unreadable file, or labels that do not fit the object (another
+            object's, see :func:`~grasp_studio.objects.labels.check_labels_fit`); the message
+            is one line and names the label file.
     """
     from grasp_studio.objects import LABEL_SUFFIX, ObjectLoadError, load_labels, load_object
-    from grasp_studio.voxelize import GRID_RESOLUTION
+    from grasp_studio.objects.labels import check_labels_fit, label_points_in_scale
 
     label_path = Path(label_path)
     try:
@@ -114,8 +99,7 @@ def load_label_set(label_path: str | Path, object_path: str | Path | None = None
     except GraspStudioError as error:
         raise LabelSetError(str(error).splitlines()[0]) from None
     points, labels = label_file.points, label_file.labels
-    metadata = label_file.metadata
-    category = metadata.get("category")
+    category = label_file.metadata.get("category")
     name = label_path.name[: -len(LABEL_SUFFIX)]
     if object_path is not None:
         object_path = Path(object_path)
@@ -123,38 +107,12 @@ def load_label_set(label_path: str | Path, object_path: str | Path | None = None
             obj = load_object(object_path, labels=None)
         except ObjectLoadError as error:
             raise LabelSetError(f"{label_path}: its object {error}") from None
+        try:
+            check_labels_fit(label_file, obj, label_path)
+        except ObjectLoadError as error:
+            raise LabelSetError(str(error)) from None
         name, category = obj.name, category if category is not None else obj.category
-        if obj.mesh is not None:
-            faces = label_file.face_labels
-            if faces is not None and len(faces) != len(obj.mesh.faces):
-                raise LabelSetError(
-                    f"{label_path}: {len(faces)} face labels, but {object_path.name} has "
-                    f"{len(obj.mesh.faces)} faces (labels of another object?)"
-                )
-            surface, _ = obj.sample_points(max(4 * len(points), 8192), seed=0)
-        else:
-            assert obj.points is not None
-            if len(labels) != len(obj.points):
-                raise LabelSetError(
-                    f"{label_path}: {len(labels)} labels, but {object_path.name} has "
-                    f"{len(obj.points)} points (labels of another object?)"
-                )
-            surface = obj.points
-        # Label files store points at the size they were saved at; the object may be loaded
-        # at another (a --size given then): compare in the object's scale.
-        stored = metadata.get("size")
-        if isinstance(stored, (int, float)) and stored > 0:
-            points = points * (obj.size / float(stored))
-        voxel = obj.size / GRID_RESOLUTION
-        off = max(
-            _surface_distance_quantile(points, surface),
-            _surface_distance_quantile(surface, points),
-        )
-        if off > FIT_TOLERANCE_VOXELS * voxel:
-            raise LabelSetError(
-                f"{label_path}: its points do not lie on {object_path.name} "
-                f"({off / voxel:.1f} voxels apart; labels of another object?)"
-            )
+        points = label_points_in_scale(label_file, obj)
     if not labels.any():
         raise LabelSetError(f"{label_path}: no point is labelled graspable; nothing to learn")
     return LabelSet(

@@ -172,7 +172,9 @@ def test_point_cloud_label_count_must_match(tmp_path: Path) -> None:
     np.save(cloud, points)
     label_path = tmp_path / "cup-cloud.labels.npz"
     save_labels(label_path, points[:1000], np.ones(1000, dtype=bool), metadata={})
-    with pytest.raises(LabelSetError, match=r"1000 labels, but cup-cloud.npy has 1500 points"):
+    with pytest.raises(
+        LabelSetError, match=r"\(1000 points\) do not fit cup-cloud \(1500 points\)"
+    ):
         load_label_set(label_path, cloud)
 
 
@@ -184,7 +186,7 @@ def test_another_objects_labels_refused(tmp_path: Path) -> None:
     wrong.write_bytes(mug_labels.read_bytes())
     with pytest.raises(LabelSetError) as error:
         load_label_set(wrong, bottle_path)
-    assert str(wrong) in str(error.value) and "another object" in str(error.value)
+    assert str(wrong) in str(error.value) and "do not fit bottle-0000" in str(error.value)
     # Its own labels fit.
     _, own = save_object(generate_object("bottle", 0), tmp_path / "c")
     assert load_label_set(own, tmp_path / "c" / "bottle-0000.obj").labels.any()

@@ -165,3 +165,25 @@ def test_the_studio_writes_the_fingerprint_and_refuses_another_objects_labels(
     session.load_labels(path)  # its own labels load back
     with pytest.raises(ObjectLoadError, match=r"labels of chair-0000 .* do not fit mug-0000"):
         session.load_labels(saved["chair"].with_name("chair-0000.labels.npz"))
+
+
+def test_one_fit_check_refuses_a_sibling_by_position(tmp_path: Path) -> None:
+    """mug-0001's labels, without a fingerprint, have mug-0000's face count and category: only
+    where the points lie tells them apart, for loading an object and for a label set alike."""
+    from grasp_studio.label_sets import LabelSetError, load_label_set
+
+    for name in ("mug-0000", "mug-0001"):
+        save_object(generate_object("mug", int(name[-1])), tmp_path / name)
+    target = tmp_path / "mug-0000" / "mug-0000.obj"
+    labels = target.with_name("mug-0000.labels.npz")
+    shutil.copy(tmp_path / "mug-0001" / "mug-0001.labels.npz", labels)
+    _old_style(labels)
+    with pytest.raises(ObjectLoadError, match=r"labels of mug-0001 do not lie on mug-0000"):
+        load_object(target)
+    with pytest.raises(LabelSetError, match=r"labels of mug-0001 do not lie on mug-0000"):
+        load_label_set(labels, target)
+    # The object's own labels, without a fingerprint, lie on it.
+    save_object(generate_object("mug", 0), tmp_path / "own")
+    own = _old_style(tmp_path / "own" / "mug-0000.labels.npz")
+    assert load_object(own.with_name("mug-0000.obj")).face_labels is not None
+    assert load_label_set(own, own.with_name("mug-0000.obj")).labels.any()

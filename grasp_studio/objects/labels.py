@@ -9,7 +9,8 @@ A label file is a ``.npz`` archive (no pickles) with::
 
 ``metadata["geometry"]`` says what the labels belong to (:func:`geometry_fingerprint`): the
 object's face and vertex counts and a hash of its faces, or its point count; a file written for
-another object is refused (:func:`check_labels_fit`). Every metadata field a reader uses is
+another object is refused (:func:`check_labels_fit`, the one check that loading an object, the
+studio and the label sets of fine-tuning all make). Every metadata field a reader uses is
 checked on load. Saving then loading gives back exactly the same arrays and metadata.
 """
 
@@ -35,6 +36,13 @@ from grasp_studio.objects.records import (
     check_name,
 )
 from grasp_studio.voxelize import GRID_RESOLUTION, check_points, voxelize_points
+
+# Label points may lie up to this many voxels from the object's surface and still count as
+# its labels: the studio's samples and a re-sampled surface differ by well under one voxel,
+# another object's points lie many voxels off somewhere.
+FIT_TOLERANCE_VOXELS = 1.5
+# Share of the label points (and of the object's surface) that must be that close.
+FIT_QUANTILE = 0.95
 
 
 def _bool_vector(values: np.ndarray, length: int | None, what: str) -> np.ndarray:
@@ -67,22 +75,49 @@ def _describe_geometry(geometry: dict[str, object]) -> str:
     return f"{geometry.get('n_points')} points"
 
 
-def check_labels_fit(label_file: LabelFile, obj: GraspObject, path: str | Path) -> bool:
-    """Refuse a label file written for another object than ``obj``.
+def label_points_in_scale(label_file: LabelFile, obj: GraspObject) -> np.ndarray:
+    """The label file's points in ``obj``'s scale.
 
-    With a geometry fingerprint, the counts must match; files written before it existed are
-    refused when their face labels or category contradict the object.
+    A label file stores its points at the size they were saved at (``metadata["size"]``); the
+    object may be loaded at another (a ``--size`` given then).
+    """
+    stored = label_file.metadata.get("size")
+    if isinstance(stored, (int, float)) and not isinstance(stored, bool) and stored > 0:
+        return label_file.points * (obj.size / float(stored))
+    return label_file.points
+
+
+def _distance_quantile(points: np.ndarray, reference: np.ndarray) -> float:
+    """The :data:`FIT_QUANTILE` quantile of the distance from ``points`` to ``reference``."""
+    from scipy.spatial import cKDTree
+
+    distances, _ = cKDTree(reference).query(points)
+    return float(np.quantile(distances, FIT_QUANTILE))
+
+
+def check_labels_fit(label_file: LabelFile, obj: GraspObject, path: str | Path) -> bool:
+    """Refuse a label file written for another object than ``obj``: the one fit check.
+
+    With a geometry fingerprint, the counts must match; a file without one (written before
+    it existed) is refused when its category contradicts the object. Either way face labels
+    must count the object's faces and a point cloud's labels its points. Unless the
+    fingerprint proves the faces the very same (same hash), the label points, in the object's
+    scale, must also lie on the object and cover it (:data:`FIT_QUANTILE` of them within
+    :data:`FIT_TOLERANCE_VOXELS` voxels, both ways).
 
     Returns:
-        Whether the face labels may be used face by face: the faces are the very same (same
-        hash). When False, labels are carried by position instead.
+        Whether the face labels may be used face by face: the file has face labels of this
+        very mesh (same hash, or a file without a fingerprint whose face count fits). When
+        False, labels are carried by position instead.
 
     Raises:
-        ObjectLoadError: the labels belong to another object; names both.
+        ObjectLoadError: the labels belong to another object; one line that names the file,
+            the labels' owner and ``obj``.
     """
     stored = label_file.metadata.get("geometry")
     expected = geometry_fingerprint(obj)
     owner = label_file.metadata.get("name") or label_file.metadata.get("object") or "another object"
+    same_faces = False
     if isinstance(stored, dict):
         counts = [key for key in expected if key != "faces_sha256"]
         if any(stored.get(key) != expected[key] for key in counts):
@@ -90,19 +125,43 @@ def check_labels_fit(label_file: LabelFile, obj: GraspObject, path: str | Path) 
                 f"{path}: labels of {owner} ({_describe_geometry(stored)}) do not fit "
                 f"{obj.name} ({_describe_geometry(expected)})"
             )
-        return stored.get("faces_sha256") == expected.get("faces_sha256")
+        same_faces = obj.mesh is not None and stored.get("faces_sha256") == expected.get(
+            "faces_sha256"
+        )
     faces = label_file.face_labels
     if obj.mesh is not None and faces is not None and len(faces) != len(obj.mesh.faces):
         raise ObjectLoadError(
-            f"{path}: labels of {owner} ({len(faces)} faces) do not fit {obj.name} "
+            f"{path}: face labels of {owner} ({len(faces)} faces) do not fit {obj.name} "
             f"({len(obj.mesh.faces)} faces)"
         )
+    if obj.mesh is None and obj.points is not None and len(label_file.labels) != len(obj.points):
+        raise ObjectLoadError(
+            f"{path}: labels of {owner} ({len(label_file.labels)} points) do not fit "
+            f"{obj.name} ({len(obj.points)} points)"
+        )
     category = label_file.metadata.get("category")
-    if category is not None and obj.category is not None and category != obj.category:
+    if (
+        not isinstance(stored, dict)
+        and category is not None
+        and obj.category is not None
+        and category != obj.category
+    ):
         raise ObjectLoadError(
             f"{path}: labels of {owner} (a {category}) do not fit {obj.name} (a {obj.category})"
         )
-    return faces is not None
+    if same_faces:
+        return faces is not None
+    points = label_points_in_scale(label_file, obj)
+    # A mesh is compared with a dense sample of its surface; a cloud with all its points.
+    count = max(4 * len(points), 8192) if obj.mesh is not None else None
+    surface, _ = obj.sample_points(count, seed=0)
+    voxel = obj.size / GRID_RESOLUTION
+    off = max(_distance_quantile(points, surface), _distance_quantile(surface, points))
+    if off > FIT_TOLERANCE_VOXELS * voxel:
+        raise ObjectLoadError(
+            f"{path}: labels of {owner} do not lie on {obj.name} ({off / voxel:.1f} voxels apart)"
+        )
+    return obj.mesh is not None and faces is not None and not isinstance(stored, dict)
 
 
 def _check_metadata(metadata: dict[str, object], path: Path) -> None:

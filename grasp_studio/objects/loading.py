@@ -287,31 +287,21 @@ def y_up_to_z_up(vertices: np.ndarray) -> np.ndarray:
 
 def _attach_labels(obj: GraspObject, label_path: Path) -> None:
     """Attach a label file's face or point labels to ``obj`` if they fit its geometry."""
-    from grasp_studio.objects.labels import check_labels_fit, load_labels
+    from grasp_studio.objects.labels import check_labels_fit, label_points_in_scale, load_labels
 
     label_file = load_labels(label_path)
-    same_faces = check_labels_fit(label_file, obj, label_path)
-    if obj.mesh is not None:
-        if (
-            same_faces
-            and label_file.face_labels is not None
-            and len(label_file.face_labels) == len(obj.mesh.faces)
-        ):
-            obj.face_labels = label_file.face_labels
-            return
-        # Point labels only: give every face the label of the nearest labelled point.
+    same_faces = check_labels_fit(label_file, obj, label_path)  # counts checked there
+    if obj.mesh is None:
+        obj.point_labels = label_file.labels
+    elif same_faces and label_file.face_labels is not None:
+        obj.face_labels = label_file.face_labels
+    else:
+        # Labels carried by position: every face takes the label of the nearest label point.
         from scipy.spatial import cKDTree
 
-        stored_size = float(label_file.metadata.get("size", obj.size))  # type: ignore[arg-type]
-        points = label_file.points * (obj.size / stored_size)
+        points = label_points_in_scale(label_file, obj)
         _, nearest = cKDTree(points).query(obj.mesh.triangles_center)
         obj.face_labels = label_file.labels[nearest]
-    elif obj.points is not None and len(label_file.labels) == len(obj.points):
-        obj.point_labels = label_file.labels
-    else:
-        raise ObjectLoadError(
-            f"{label_path}: {len(label_file.labels)} labels do not fit {obj.name}"
-        )
 
 
 def load_object(
