@@ -210,6 +210,28 @@ def grid_to_object(
     )
 
 
+def _dataset_model(
+    occupancy: np.ndarray,
+    graspable: np.ndarray,
+    category: str,
+    index: int,
+    *,
+    size: float | None,
+    method: Literal["boxes", "smooth"],
+) -> GraspObject:
+    """Model ``index`` of ``category``'s file as an object, named ``{category}-{index:04d}``
+    with source ``dataset:<file>:<index>``."""
+    return grid_to_object(
+        occupancy,
+        graspable,
+        category=category,
+        size=size,
+        name=f"{category}-{index:04d}",
+        source=f"dataset:{category}{MODELS_SUFFIX}:{index}",
+        method=method,
+    )
+
+
 def load_dataset_objects(
     path: str | Path,
     *,
@@ -247,14 +269,8 @@ def load_dataset_objects(
                     f"(0..{len(occupancy) - 1})"
                 )
             objects.append(
-                grid_to_object(
-                    occupancy[index],
-                    graspable[index],
-                    category=category,
-                    size=size,
-                    name=f"{category}-{index:04d}",
-                    source=f"dataset:{category}{MODELS_SUFFIX}:{index}",
-                    method=method,
+                _dataset_model(
+                    occupancy[index], graspable[index], category, index, size=size, method=method
                 )
             )
     return objects
@@ -294,13 +310,12 @@ def dataset_split_objects(
         for index in (i for i in chosen if data.categories[i] == category):
             local = index - first[category]
             objects.append(
-                grid_to_object(
+                _dataset_model(
                     data.occupancy[index],
                     data.graspable[index],
-                    category=category,
+                    category,
+                    local,
                     size=size,
-                    name=f"{category}-{local:04d}",
-                    source=f"dataset:{category}{MODELS_SUFFIX}:{local}",
                     method=method,
                 )
             )

@@ -181,30 +181,20 @@ class PlanView:
             score_range=scores_range,
             colormap=SCORE_COLORMAP,
         )
-        if len(lines.faint):
-            scene.add_line_segments(
-                f"{name}/faint",
-                lines.faint,
-                lines.faint_colors,
-                thickness=1.0,
-                thickness_units="screen",
-            )
-        if len(lines.removed):
-            scene.add_line_segments(
-                f"{name}/removed",
-                lines.removed,
-                REMOVED_PATH_COLOR,
-                thickness=0.8,
-                thickness_units="screen",
-            )
-        if len(lines.top):
-            scene.add_line_segments(
-                f"{name}/top",
-                lines.top,
-                lines.top_colors,
-                thickness=3.0,
-                thickness_units="screen",
-            )
+        layers = (
+            ("faint", lines.faint, lines.faint_colors, 1.0),
+            ("removed", lines.removed, REMOVED_PATH_COLOR, 0.8),
+            ("top", lines.top, lines.top_colors, 3.0),
+        )
+        for layer, segments, colors, thickness in layers:
+            if len(segments):
+                scene.add_line_segments(
+                    f"{name}/{layer}",
+                    segments,
+                    colors,
+                    thickness=thickness,
+                    thickness_units="screen",
+                )
         best = int(plan.best_paths[c])
         if best >= 0:
             centroid = plan.centroids[c]
