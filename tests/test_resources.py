@@ -28,3 +28,24 @@ def test_a_missing_dataset_says_where_to_get_it_and_which_option_takes_it(tmp_pa
     message = str(caught.value)
     assert "\n" not in message
     assert "pc-3d-grasp-ds" in message and "dataset.zip" in message and "--data" in message
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["eval", "--data", "{missing}"],
+        ["train", "--data", "{missing}", "--out", "{tmp}/run"],
+        ["trials", "--objects", "{missing}"],
+    ],
+)
+def test_every_command_that_reads_the_dataset_says_where_to_get_it(
+    tmp_path, argv: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    from grasp_studio.cli import main
+
+    missing = tmp_path / "dataset.zip"
+    with pytest.raises(SystemExit) as caught:
+        main([a.format(missing=missing, tmp=tmp_path) for a in argv])
+    assert caught.value.code == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "dataset.zip" in error[0] and "pc-3d-grasp-ds" in error[0]

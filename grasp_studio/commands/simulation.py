@@ -62,7 +62,10 @@ def load_trial_objects(
     else:
         path = Path(spec)
         if not path.exists():
-            raise GraspStudioError(f"{path}: no such file or folder")
+            from grasp_studio.resources import missing_dataset_hint
+
+            hint = f"; {missing_dataset_hint()}" if path.suffix == ".zip" else ""
+            raise GraspStudioError(f"{path}: no such file or folder{hint}")
         dataset_like = path.suffix == ".zip" or (
             path.name.endswith(".npy") and "_point_cloud_" in path.name
         )
