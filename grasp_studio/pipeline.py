@@ -195,6 +195,7 @@ def run_pipeline(
     best_guess_fraction: float = BEST_GUESS_FRACTION,
     denoise: DenoiseConfig | None = DenoiseConfig(),
     plan: bool = True,
+    cleaned: DenoiseResult | None = None,
 ) -> PipelineResult:
     """Points → cleaned points → occupancy grid → graspable voxels → grasp plan.
 
@@ -218,6 +219,8 @@ def run_pipeline(
         denoise: Cleaning before voxelizing (:mod:`grasp_studio.denoise`); None: none.
         plan: False stops after the prediction (``plan`` and ``error`` None, ``plan_ms`` 0):
             for a caller that plans on labels of its own instead.
+        cleaned: ``denoise``'s result on these same ``points``, kept by the caller from an
+            earlier run (the studio keeps it while only knobs change); None: clean here.
 
     Returns:
         The result; a failed plan is reported in ``result.error``, not raised.
@@ -228,9 +231,11 @@ def run_pipeline(
     _require_unit_interval("threshold", threshold)
     _require_unit_interval("best-guess fraction", best_guess_fraction)
     clocks = [(time.perf_counter(), time.process_time())]
-    cleaned = None
-    if denoise is not None:
+    if denoise is None:
+        cleaned = None
+    elif cleaned is None:
         cleaned = denoise_points(check_points(points), table_z=table_z, config=denoise)
+    if cleaned is not None:
         points = cleaned.points
     clocks.append((time.perf_counter(), time.process_time()))
     grid = voxelize_points(points)

@@ -7,7 +7,10 @@ simulator) to a :class:`~grasp_studio.studio.session.PipelineRequest` or the ses
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import threading
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from typing import Any
 
@@ -26,6 +29,40 @@ def planner_config(clusters: int) -> Any:
     from grasp_studio.planner import PlannerConfig
 
     return PlannerConfig(n_clusters=clusters if clusters > 0 else None)
+
+
+class CleaningCache:
+    """The last few clouds' cleaning (:func:`grasp_studio.denoise.denoise_points`), by content.
+
+    A threshold, cluster or label change keeps the cloud: its cleaning (most of a refresh's
+    time on 30 000 points) is reused instead of run again. Shared by the worker threads.
+    """
+
+    def __init__(self, capacity: int = 4) -> None:
+        self.capacity = capacity
+        self._entries: OrderedDict[tuple[bytes, float], Any] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def clean(self, points: np.ndarray, table_z: float) -> Any:
+        """The default cleaning of ``points`` on a table at ``table_z``, from the cache if kept."""
+        from grasp_studio.denoise import denoise_points
+        from grasp_studio.voxelize import check_points
+
+        points = check_points(points)
+        key = (hashlib.blake2b(points.tobytes(), digest_size=16).digest(), float(table_z))
+        with self._lock:
+            if key in self._entries:
+                self._entries.move_to_end(key)
+                return self._entries[key]
+        cleaned = denoise_points(points, table_z=table_z)
+        with self._lock:
+            self._entries[key] = cleaned
+            while len(self._entries) > self.capacity:
+                self._entries.popitem(last=False)
+        return cleaned
+
+
+CLEANING = CleaningCache()
 
 
 def compute_pipeline(request: PipelineRequest, registry: NetworkRegistry, table_z: float) -> Any:
@@ -51,6 +88,7 @@ def compute_pipeline(request: PipelineRequest, registry: NetworkRegistry, table_
         planner=config,
         seed=request.seed,
         plan=request.plan_labels is None,
+        cleaned=CLEANING.clean(request.points, table_z),
     )
     result = dataclasses.replace(result, prediction_cached=predictor.last_answer_cached())
     if request.plan_labels is None:
