@@ -53,18 +53,28 @@ class FinetuneError(GraspStudioError):
 class FinetuneConfig:
     """How a network is taught from label sets (the ``grasp-studio finetune`` options)."""
 
-    steps: int = 200
-    """Optimiser steps at most."""
-    max_seconds: float = 50.0
-    """Stop training after this wall-clock time (0: no limit); evaluation comes on top."""
-    batch_size: int = 8
+    # The defaults: 5 labelled bottles (a category the shipped sparse Res-U-Net has never
+    # seen) lift the IoU on 5 other bottles from 0 to 0.61-0.69 (three seeds), and the test
+    # IoU of its own categories drops by 2.1-2.4 points; about 30 s of one core
+    # (docs/training.md, "Teaching from labels").
+    steps: int = 60
+    """Optimiser steps (the budget the learning rate decays over)."""
+    max_seconds: float = 300.0
+    """A backstop on the training's wall-clock time (0: none); evaluation comes on top. On a
+    free core the steps take about 30 s; on a busy machine this stops them sooner."""
+    batch_size: int = 12
     """Grids per step (label sets and replayed models together)."""
     learning_rate: float = 3e-4
-    """RMSprop learning rate (the paper trains from 1e-3; a taught network starts trained)."""
+    """Peak RMSprop learning rate (the paper trains from 1e-3; a taught network starts
+    trained)."""
     rho: float = 0.9
     """RMSprop's decay of the squared-gradient average (the paper: 0.9)."""
-    replay_fraction: float = 0.5
-    """Share of each batch drawn from the network's own training data (0: none)."""
+    schedule: Literal["cosine", "constant"] = "cosine"
+    """The learning rate over the run: cosine decay to 0 at the end of the budget (steps or
+    max_seconds, whichever ends first), or constant."""
+    replay_fraction: float = 0.67
+    """Share of each batch drawn from the network's own training data (0: none): 8 of 12, so
+    the categories it knew are kept."""
     yaw_probability: float = 0.5
     """Share of the samples also turned by an arbitrary yaw and voxelized again."""
     shrink: float = 0.2
@@ -77,8 +87,9 @@ class FinetuneConfig:
     freeze_norm: bool = True
     """Keep the normalisation layers' running statistics: a few small batches of one new
     category would otherwise shift them for every category."""
-    threads: int = 0
-    """Torch CPU threads (0: leave as is)."""
+    threads: int = 1
+    """Torch CPU threads (0: leave as is). One: the sparse network's small operations gain
+    little from a second thread, and the studio keeps the other core for painting."""
     seed: int = 0
     """Seeds the hold-back, the batches and the augmentation."""
 
@@ -344,13 +355,21 @@ def finetune_model(
         lr=config.learning_rate,
         alpha=config.rho,
     )
-    # RMSprop's average of squared gradients starts at zero, which makes its first steps
-    # about 1/sqrt(1 - rho^t) times too long (3.2x at the first): enough to knock a trained
-    # network off what it knew. Scaling the rate by sqrt(1 - rho^t) removes that start-up
-    # bias, as Adam's bias correction does.
-    schedule = torch.optim.lr_scheduler.LambdaLR(
-        optimizer, lambda step: math.sqrt(1.0 - config.rho ** (step + 1))
-    )
+
+    def set_rate(step: int, seconds: float) -> None:
+        # RMSprop's average of squared gradients starts at zero, which makes its first steps
+        # about 1/sqrt(1 - rho^t) times too long (3.2x at the first): enough to knock a
+        # trained network off what it knew. Scaling the rate by sqrt(1 - rho^t) removes that
+        # start-up bias, as Adam's bias correction does. The cosine decay runs over the
+        # budget (steps or seconds, whichever ends first), so the last steps settle.
+        rate = config.learning_rate * math.sqrt(1.0 - config.rho ** (step + 1))
+        if config.schedule == "cosine":
+            by_time = seconds / config.max_seconds if config.max_seconds > 0 else 0.0
+            done = min(1.0, max(step / config.steps, by_time))
+            rate *= 0.5 * (1.0 + math.cos(math.pi * done))
+        for group in optimizer.param_groups:
+            group["lr"] = rate
+
     loss_fn = make_loss("bce")
     n_replay = (
         0
@@ -400,8 +419,8 @@ def finetune_model(
             loss = loss_fn(model(x).float(), y)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
+            set_rate(step, time.perf_counter() - start)
             optimizer.step()
-            schedule.step()
             losses.append(float(loss.detach()))
             seconds = time.perf_counter() - start
             if on_step is not None:

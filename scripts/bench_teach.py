@@ -92,12 +92,15 @@ def main() -> None:
         time.sleep(3.0)  # the warm-up (network load, first K-means)
         report["paint_idle"] = summary(stroke_updates(view, args.strokes))
         # Teach runs its steps for as long as the strokes take.
-        view.teacher.config = dataclasses.replace(view.teacher.config, max_seconds=0.0)
+        view.teacher.config = dataclasses.replace(
+            view.teacher.config, steps=1_000_000, max_seconds=0.0
+        )
         job = view.teacher.teach()
         while job.running and (job.progress is None or job.progress.phase != "training"):
             time.sleep(0.1)
         report["paint_during_teach"] = summary(stroke_updates(view, args.strokes))
         report["teach_steps_meanwhile"] = 0 if job.progress is None else job.progress.step
+        report["teach_still_running"] = job.running
         job.cancel()
         job.wait(600)
         samples = []

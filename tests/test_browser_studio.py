@@ -9,12 +9,11 @@ to a temporary folder, so a test run leaves the tree clean.
 
 from __future__ import annotations
 
-import io
 import os
-import shutil
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -26,10 +25,19 @@ from grasp_studio.simulation import FAILURE_MODES
 from grasp_studio.studio.colors import NOT_GRASPABLE_COLOR
 from grasp_studio.studio.drawing import camera_pose
 from grasp_studio.studio.networks import NetworkRegistry
-from grasp_studio.studio.selection import CameraView, StrokeSelector
 from grasp_studio.studio.server import Studio, StudioConfig
-from grasp_studio.studio.testing import launch_headless_chromium
 from grasp_studio.studio.view import ClientView
+from tests.browser import (
+    PAGE_TIMEOUT_S,
+    canvas_pixels,
+    close_toasts,
+    paint_stroke,
+    press,
+    require_chromium,
+    studio_page,
+    wait_for_node,
+    wait_until,
+)
 
 pytestmark = pytest.mark.browser
 
@@ -38,20 +46,11 @@ CHECKPOINTS = REPO / "checkpoints"
 VIEWPORT = {"width": 1100, "height": 700}
 
 
-def wait_until(condition: Callable[[], bool], timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(0.05)
-
-
 @pytest.fixture(scope="module")
 def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Studio]:
     if not (CHECKPOINTS / "resunet.safetensors").is_file():
         pytest.skip("no trained checkpoint at checkpoints/resunet.safetensors")
-    if shutil.which("chromium") is None:
-        pytest.skip("Debian chromium is not installed")
+    require_chromium()
     folder = tmp_path_factory.mktemp("browser")
     unet = CHECKPOINTS / "unet.safetensors"
     if not unet.is_file():  # not trained yet: an untrained U-Net still predicts differently
@@ -74,60 +73,16 @@ def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Studio]:
 
 
 @pytest.fixture(scope="module")
-def browser(studio: Studio) -> Iterator[tuple[object, ClientView]]:
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as playwright:
-        context = launch_headless_chromium(playwright, **VIEWPORT)
-        page = context.new_page()
-        # Generous: on a shared 2-core machine SwiftShader can draw below one frame a second.
-        page.set_default_timeout(240_000)
-        page.goto(studio.url, timeout=240_000)
-        page.wait_for_function(
-            "() => !document.body.innerText.includes('Connecting')", timeout=240_000
-        )
-        wait_until(lambda: len(studio.views) == 1, 240, "the tab's view")
-        view = next(iter(studio.views.values()))
-        try:
-            yield page, view
-        finally:
-            context.close()
+def browser(studio: Studio) -> Iterator[tuple[Any, ClientView]]:
+    with studio_page(studio, **VIEWPORT) as (page, view):
+        yield page, view
 
 
-def node_exists(page: object, name: str) -> bool:
-    return page.evaluate("(n) => !!window.__viserMutable?.nodeRefFromName?.[n]", name)
-
-
-def canvas_pixels(page: object) -> np.ndarray:
-    from PIL import Image
-
-    return np.asarray(Image.open(io.BytesIO(page.locator("canvas").first.screenshot())))[..., :3]
-
-
-def close_toasts(page: object) -> None:
-    for button in page.locator(".mantine-Notification-root button").all():
-        button.click()
-
-
-def to_page(view: ClientView, page: object, pixel: np.ndarray) -> tuple[float, float]:
-    """Camera pixel → page coordinates (the canvas may not start at the page origin)."""
-    box = page.locator("canvas").first.bounding_box()
-    camera = view.client.camera
-    return (
-        box["x"] + pixel[0] * box["width"] / camera.image_width,
-        box["y"] + pixel[1] * box["height"] / camera.image_height,
-    )
-
-
-def test_page_connects_and_the_object_renders(browser: tuple[object, ClientView]) -> None:
+def test_page_connects_and_the_object_renders(browser: tuple[Any, ClientView]) -> None:
     page, view = browser
-    page.wait_for_function(
-        "(n) => !!window.__viserMutable?.nodeRefFromName?.[n]",
-        arg="/object/points",
-        timeout=240_000,
-    )
+    wait_for_node(page, "/object/points")
     assert view.session.object is not None and view.session.object.category == "mug"
-    assert view.wait_applied(view.session.generation, 60)
+    assert view.wait_applied(view.session.generation, PAGE_TIMEOUT_S)
     close_toasts(page)
     shown = canvas_pixels(page).astype(np.int32)
     body = np.abs(shown - NOT_GRASPABLE_COLOR.astype(np.int32)).sum(axis=-1) < 70
@@ -142,51 +97,38 @@ def test_page_connects_and_the_object_renders(browser: tuple[object, ClientView]
     assert changed.sum() >= 1000, f"only {changed.sum()} pixels changed"
 
 
-def test_brush_stroke_changes_labels_on_the_server(browser: tuple[object, ClientView]) -> None:
+def test_brush_stroke_changes_labels_on_the_server(browser: tuple[Any, ClientView]) -> None:
     page, view = browser
     session = view.session
-    camera = CameraView.from_viser(view.client.camera)
-    selector = StrokeSelector.from_view(session.input_points, camera)
-    body = np.flatnonzero(selector.selectable & ~session.input_labels)
-    x, y = to_page(view, page, np.median(selector.pixels[body], axis=0))
-    before, revision = session.labels.labels.copy(), session.labels.revision
-    page.keyboard.down("Shift")
-    page.mouse.move(x, y)
-    page.mouse.down()
-    page.mouse.move(x + 30, y, steps=2)
-    page.mouse.up()
-    page.keyboard.up("Shift")
-    wait_until(lambda: session.labels.revision > revision, 30, "the stroke to reach the server")
+    before = session.labels.labels.copy()
+    revision = paint_stroke(page, view)
+    wait_until(lambda: session.labels.revision > revision, 60, "the stroke to reach the server")
     painted = session.labels.labels & ~before
     assert painted.sum() > 10
     assert not (before & ~session.labels.labels).any()  # the graspable brush only adds
     # Ctrl+Z in the page undoes the stroke.
     page.keyboard.press("Control+z")
-    wait_until(lambda: np.array_equal(session.labels.labels, before), 30, "undo")
+    wait_until(lambda: np.array_equal(session.labels.labels, before), 60, "undo")
 
 
-def test_network_switch_updates_the_overlay(browser: tuple[object, ClientView]) -> None:
+def test_network_switch_updates_the_overlay(browser: tuple[Any, ClientView]) -> None:
     page, view = browser
     first = view.session.result
-    page.get_by_role("tab", name="Predict").click()
+    press(page, "tab", "Predict")
     page.get_by_label("Network").click()
     page.get_by_role("option", name="U-Net", exact=True).click()
-    wait_until(lambda: view.session.network == "U-Net", 30, "the network switch")
-    assert view.wait_applied(view.session.generation, 60)
+    wait_until(lambda: view.session.network == "U-Net", 60, "the network switch")
+    assert view.wait_applied(view.session.generation, PAGE_TIMEOUT_S)
     second = view.session.result
     assert first.architecture != second.architecture
     # Two trained networks may agree on every voxel of a mug at 0.5; their outputs still differ.
     assert not np.array_equal(first.network_probabilities, second.network_probabilities)
     if second.graspable_voxels.any():
-        page.wait_for_function(
-            "(n) => !!window.__viserMutable?.nodeRefFromName?.[n]",
-            arg="/pred/voxels",
-            timeout=240_000,
-        )
+        wait_for_node(page, "/pred/voxels")
     page.get_by_label("Network").click()
     page.get_by_role("option", name="Res-U-Net", exact=True).click()
-    wait_until(lambda: view.session.network == "Res-U-Net", 30, "switching back")
-    assert view.wait_applied(view.session.generation, 60)
+    wait_until(lambda: view.session.network == "Res-U-Net", 60, "switching back")
+    assert view.wait_applied(view.session.generation, PAGE_TIMEOUT_S)
 
 
 GRIPPER_POSITION = """() => {
@@ -195,16 +137,16 @@ GRIPPER_POSITION = """() => {
 }"""
 
 
-def test_run_grasp_ends_with_a_moving_replay(browser: tuple[object, ClientView]) -> None:
+def test_run_grasp_ends_with_a_moving_replay(browser: tuple[Any, ClientView]) -> None:
     page, view = browser
     if view.session.result.plan is None:  # the network found nothing: plan on the labels
         view.gui.plan_from.value = "Painted labels"
-        assert view.wait_applied(view.session.generation, 60)
+        assert view.wait_applied(view.session.generation, PAGE_TIMEOUT_S)
     assert view.session.result.plan is not None
     view.gui.speed.value = "0.5×"  # more rendered frames per replay second
-    page.get_by_role("tab", name="Replay").click()
-    page.get_by_role("button", name="Run grasp").click()
-    wait_until(lambda: view.session.replay is not None, 120, "the trial")
+    press(page, "tab", "Replay")
+    press(page, "button", "Run grasp")
+    wait_until(lambda: view.session.replay is not None, PAGE_TIMEOUT_S, "the trial")
     # Sample the page until it shows the gripper moving: under load the page can lag behind
     # the server, so stopping when the server's replay ends could miss every update.
     positions: list[list[float]] = []
@@ -241,7 +183,7 @@ def changed_pixels(page: object, before: np.ndarray, *, at_least: int, timeout: 
     return changed
 
 
-def test_readme_screenshot(browser: tuple[object, ClientView], tmp_path: Path) -> None:
+def test_readme_screenshot(browser: tuple[Any, ClientView], tmp_path: Path) -> None:
     """The plan in the tab's default camera view: the object and its predicted voxels show
     through the fans (hiding either changes many pixels)."""
     page, view = browser
@@ -250,7 +192,7 @@ def test_readme_screenshot(browser: tuple[object, ClientView], tmp_path: Path) -
     assert view.session.result.plan is not None
     eye, target = camera_pose(view.session.base_points)
     view.client.camera.position, view.client.camera.look_at = tuple(eye), tuple(target)
-    page.get_by_role("tab", name="Predict").click()
+    press(page, "tab", "Predict")
     close_toasts(page)
     time.sleep(1.5)  # let SwiftShader draw a few frames of the restored scene
     toggles = [("points", view.gui.show_points)]
@@ -273,15 +215,13 @@ def test_readme_screenshot(browser: tuple[object, ClientView], tmp_path: Path) -
     assert len(np.unique(pixels.reshape(-1, 3), axis=0)) > 1000  # not a blank page
 
 
-def test_object_dropdown_follows_an_upload(
-    browser: tuple[object, ClientView], tmp_path: Path
-) -> None:
+def test_object_dropdown_follows_an_upload(browser: tuple[Any, ClientView], tmp_path: Path) -> None:
     from grasp_studio.objects import generate_object
 
     page, view = browser
     path = tmp_path / "upload knife.obj"
     generate_object("knife", 5).mesh.export(path)
-    page.get_by_role("tab", name="Object").click()
+    press(page, "tab", "Object")
     page.locator("input[type=file]").first.set_input_files(str(path))
     wait_until(lambda: view.session.object.name == "upload_knife", 60, "the upload to open")
     dropdown = page.get_by_label("Object", exact=True)

@@ -32,11 +32,18 @@ from grasp_studio.networks import build_network
 from grasp_studio.objects import generate_object, load_labels, save_labels, save_object
 from tests.conftest import REPO_ROOT
 
-# The dense Res-U-Net finds no graspable part on the generated bottles (IoU 0; the sparse one
-# shipped beside it already finds some): two short steps on two bottles teach it the neck.
+# The dense Res-U-Net finds no graspable part on the generated bottles (IoU 0): two steps at a
+# constant rate on two bottles teach it the neck (a step of the dense network, unlike the
+# shipped sparse one's, moves it far).
 DENSE_RESUNET = REPO_ROOT / "checkpoints" / "dense" / "resunet.safetensors"
 FEW_STEPS = FinetuneConfig(
-    steps=2, max_seconds=0.0, batch_size=2, learning_rate=3e-4, variants=1, threads=1
+    steps=2,
+    max_seconds=0.0,
+    batch_size=2,
+    learning_rate=3e-4,
+    schedule="constant",
+    variants=1,
+    threads=1,
 )
 # The other tests need the loop, not the learning: a tiny network, one step.
 ONE_STEP = FinetuneConfig(steps=1, max_seconds=0.0, batch_size=2, variants=1, threads=1)

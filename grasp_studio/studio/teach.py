@@ -39,8 +39,9 @@ if TYPE_CHECKING:
     from grasp_studio.studio.server import Studio
     from grasp_studio.studio.view import ClientView
 
-# The studio's fine-tuning: one torch thread, so the other core keeps painting and predicting.
-STUDIO_FINETUNE = FinetuneConfig(threads=1)
+# The studio's fine-tuning: the defaults (one torch thread, so the other core keeps painting
+# and predicting).
+STUDIO_FINETUNE = FinetuneConfig()
 # Progress-bar updates at most this often (each one is a message to the browser).
 PROGRESS_INTERVAL_S = 0.25
 
