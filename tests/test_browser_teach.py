@@ -1,4 +1,5 @@
-"""Teach in a real browser: page to the next object, paint it, Teach, the new network is chosen.
+"""Teach in a real browser: page to the next object, paint it, Teach, the new network is chosen;
+then the folder's P key pages back.
 
 Playwright drives Debian's headless Chromium (SwiftShader; see tests/browser.py). A tiny
 network and two steps keep the teaching short (the learning itself is tested in
@@ -101,3 +102,6 @@ def test_next_paint_teach_selects_the_new_network(studio: Studio) -> None:
             "(name) => [...document.querySelectorAll('input')].some(el => el.value === name)",
             arg=name,
         )
+        # The folder's keys: P pages back (N forward).
+        page.keyboard.press("p")
+        wait_until(lambda: view.gui.object.value == "bottle-0000.obj", 60, "P to page back")

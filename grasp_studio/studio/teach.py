@@ -286,7 +286,7 @@ class Teacher:
             raise StudioError(f"{session.network}: no checkpoint to teach")
         from grasp_studio.commands import CHECKPOINT_DIR
 
-        self.job = TeachJob(
+        job = TeachJob(
             labels,
             checkpoint=parent,
             out=networks_dir(studio),
@@ -301,7 +301,9 @@ class Teacher:
         g.teach.disabled, g.teach_cancel.disabled = True, False
         g.teach_progress.value, g.teach_progress.visible = 0, True
         g.teach_info.content = f"Teaching **{session.network}** from {len(labels)} label sets…"
-        return self.job.start()
+        # Published once started, so that whoever sees the job can wait on it.
+        self.job = job.start()
+        return self.job
 
     def cancel(self) -> None:
         """Cancel the running teaching (nothing is written)."""
