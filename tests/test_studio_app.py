@@ -457,3 +457,33 @@ def test_switching_objects_drops_a_running_trial(view: ClientView, monkeypatch) 
     assert view.session.trial.object_name == view.session.object.name
     assert view.session.trial_outcomes == [True]
     assert view.wait_applied(view.session.generation)
+
+
+def test_dropped_grasps_are_drawn_behind_their_checkbox(view: ClientView) -> None:
+    import dataclasses
+
+    from grasp_studio.planner import FINGERS_HIT_VOXELS
+
+    result = view.session.result
+    plan = result.plan
+    assert plan is not None
+    # The plan as if the clearance check had dropped two grasps of the chosen candidate.
+    c = plan.chosen_candidate
+    checked = np.flatnonzero(np.isfinite(plan.depths[c]))[:2]
+    reasons = plan.reasons.copy()
+    reasons[c, checked] = FINGERS_HIT_VOXELS
+    dropped = np.stack([np.full(len(checked), c), checked], axis=1)
+    view.session.result = dataclasses.replace(
+        result, plan=dataclasses.replace(plan, reasons=reasons, dropped=dropped)
+    )
+    view.plan_view.draw()
+    scene = view.client.scene
+    assert len(scene.get_handle_by_name("/plan/dropped/paths").points) == len(checked)
+    assert scene.get_handle_by_name(f"/plan/dropped/gripper_{len(checked) - 1}/palm") is not None
+    assert scene.get_handle_by_name("/plan/dropped").visible is False  # hidden by default
+    assert f"Dropped {len(checked)} grasp(s)" in view.gui.plan_info.content
+    assert f"fingers_hit_voxels {len(checked)}" in view.gui.plan_info.content
+    view.gui.show_dropped.value = True
+    assert scene.get_handle_by_name("/plan/dropped").visible is True
+    view.gui.show_dropped.value = False
+    assert scene.get_handle_by_name("/plan/dropped").visible is False

@@ -8,6 +8,7 @@ Modules, in pipeline order:
 * :mod:`~grasp_studio.planner.table`: the table filter (the gripper's lowest point, depths);
 * :mod:`~grasp_studio.planner.scoring`: the paper's path score;
 * :mod:`~grasp_studio.planner.improved`: the improved method's roll search and object checks;
+* :mod:`~grasp_studio.planner.clearance`: the chosen grasp's open gripper against the voxels;
 * :mod:`~grasp_studio.planner.fallback`: the parts a gripper can close on, by geometry alone;
 * :mod:`~grasp_studio.planner.reasons`: why a path or a plan fails;
 * :mod:`~grasp_studio.planner.record`: :class:`GraspPlan` and its JSON / npz files;
@@ -43,15 +44,20 @@ from grasp_studio.planner.geometry import (
 from grasp_studio.planner.on_labels import PlanAttempt, plan_on_labels
 from grasp_studio.planner.plan import plan_grasp
 from grasp_studio.planner.reasons import (
+    APPROACH_HITS_VOXELS,
+    DROPPED_REASONS,
     FEASIBLE,
+    FINGERS_HIT_VOXELS,
     GRIPPER_HITS_TABLE,
     HITS_OBJECT,
     NOT_CHECKED,
+    NOTHING_BETWEEN_FINGERS,
     NOTHING_BETWEEN_PADS,
     PART_TOO_WIDE,
     REASONS,
     START_BELOW_TABLE,
     TOO_SHALLOW,
+    WIDER_THAN_OPENING,
     PlanningError,
 )
 from grasp_studio.planner.record import GraspPlan
@@ -59,17 +65,22 @@ from grasp_studio.planner.scoring import path_angles, path_scores
 from grasp_studio.planner.table import lowest_gripper_offset, table_depth_limits
 
 __all__ = [
+    "APPROACH_HITS_VOXELS",
     "AXIS_SOURCES",
+    "DROPPED_REASONS",
     "FEASIBLE",
+    "FINGERS_HIT_VOXELS",
     "GRASPABLE_SOURCES",
     "GRIPPER_HITS_TABLE",
     "HITS_OBJECT",
+    "NOTHING_BETWEEN_FINGERS",
     "NOTHING_BETWEEN_PADS",
     "NOT_CHECKED",
     "PART_TOO_WIDE",
     "REASONS",
     "START_BELOW_TABLE",
     "TOO_SHALLOW",
+    "WIDER_THAN_OPENING",
     "AxisSource",
     "DistanceUnit",
     "GraspPlan",

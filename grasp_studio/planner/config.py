@@ -57,6 +57,12 @@ class PlannerConfig:
         min_depth_fraction: Improved: shallowest acceptable grasp, same unit.
         check_block: Improved: paths per candidate in the first block of object checks
             (later blocks double).
+        clearance_check: Improved: before a grasp is chosen, check its open gripper against
+            the object's voxels along the approach and at the grasp
+            (:mod:`~grasp_studio.planner.clearance`); a failing path is dropped with its
+            reason and the next one is tried.
+        max_dropped: Improved: the most paths the clearance check drops before the plan
+            gives up (no feasible path).
         graspable: What to plan on: ``"learned"`` (the network's graspable part),
             ``"learned+fallback"`` (that, and when it gives no grasp the parts the gripper can
             close on by geometry, :mod:`~grasp_studio.planner.fallback`) or ``"geometry"``
@@ -84,6 +90,8 @@ class PlannerConfig:
     max_depth_fraction: float = 0.8
     min_depth_fraction: float = 0.0
     check_block: int = 8
+    clearance_check: bool = True
+    max_dropped: int = 32
     graspable: GraspableSource | None = None
 
     def resolved_axis_source(self) -> AxisSource:
@@ -120,7 +128,7 @@ class PlannerConfig:
             raise GraspStudioError(f"n_clusters must be at least 1, got {self.n_clusters}")
         if self.score_cell_voxels is not None and not self.score_cell_voxels > 0:
             raise GraspStudioError("score_cell_voxels must be positive (or None: every point)")
-        if self.max_clusters < 1 or self.check_block < 1:
-            raise GraspStudioError("max_clusters and check_block must be at least 1")
+        if self.max_clusters < 1 or self.check_block < 1 or self.max_dropped < 1:
+            raise GraspStudioError("max_clusters, check_block and max_dropped must be at least 1")
         if not 0.0 <= self.min_depth_fraction <= self.max_depth_fraction <= 1.0:
             raise GraspStudioError("need 0 <= min_depth_fraction <= max_depth_fraction <= 1")

@@ -41,7 +41,12 @@ and table allow; an opening fitted to the part between the pads (rejecting parts
 the gripper); no object point in the fingers' or palm's way at the grasp pose or along the
 approach; and a seated grasp (fingertips past the part, not grazing it). Object checks run
 on the lowest-scoring table-feasible paths first, in growing blocks, and stop at the first
-block with a pass: the chosen path is the same as checking every path.
+block with a pass: the chosen path is the same as checking every path. Last, before a grasp is
+chosen, the improved method puts it to the clearance check
+(:mod:`~grasp_studio.planner.clearance`: the open gripper's boxes against the object's voxels
+at the grasp and along the approach, and the width between the pads); a grasp that fails is
+dropped with its reason (``GraspPlan.dropped``) and the next one is chosen, checking further
+blocks of its candidate's paths where needed (``clearance_check``, ``max_dropped``).
 """
 
 from __future__ import annotations
@@ -56,6 +61,7 @@ import numpy as np
 
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.grasp import FRANKA_LIKE, GripperSpec
+from grasp_studio.planner.clearance import clearance_reason
 from grasp_studio.planner.clusters import cluster_count, cluster_points, snap_to_part
 from grasp_studio.planner.config import PlannerConfig
 from grasp_studio.planner.geometry import (
@@ -70,6 +76,7 @@ from grasp_studio.planner.improved import choose_rolls, object_checks
 from grasp_studio.planner.reasons import (
     FEASIBLE,
     GRIPPER_HITS_TABLE,
+    NOT_CHECKED,
     REASONS,
     START_BELOW_TABLE,
     PlanningError,
@@ -198,7 +205,14 @@ def _plan_grasp(
             gripper.approach_distance,
         )
         tick = _lap(timings, "object_check_ms", tick)
-    best_paths, best_scores, chosen = _select(scores, paths.reasons)
+    if config.method == "improved" and config.clearance_check:
+        best_paths, best_scores, chosen, dropped = _select_clear(
+            centres, scores, paths, samples, gripper, config, table_z
+        )
+        tick = _lap(timings, "clearance_ms", tick)
+    else:
+        best_paths, best_scores, chosen = _select(scores, paths.reasons)
+        dropped = np.zeros((0, 2), dtype=np.int64)
     path = int(best_paths[chosen])
     grasp = grasp_of_path(
         centres, paths.approach, paths.closing, paths.depths, paths.widths, chosen, path
@@ -240,6 +254,7 @@ def _plan_grasp(
         gripper=gripper,
         seed=seed,
         timings=timings,
+        dropped=dropped,
     )
 
 
@@ -409,6 +424,67 @@ def _select(scores: np.ndarray, reasons: np.ndarray) -> tuple[np.ndarray, np.nda
         )
     chosen = int(np.argmin(best_scores))
     return best_paths, np.where(best_paths >= 0, best_scores, np.nan), chosen
+
+
+def _select_clear(
+    centres: np.ndarray,
+    scores: np.ndarray,
+    paths: _Paths,
+    samples: _Samples,
+    gripper: GripperSpec,
+    config: PlannerConfig,
+    table_z: float,
+) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+    """:func:`_select`, each choice first put to the clearance check.
+
+    A path that fails it is dropped (its reason code replaces ``feasible``) and the choice
+    repeats; a candidate left without a passing path has its unchecked paths checked
+    (:func:`object_checks`, next blocks) before the choice repeats. After
+    ``config.max_dropped`` drops the plan gives up.
+
+    Returns:
+        ``(best paths, best scores, chosen candidate, dropped (k, 2) candidate and path)``.
+
+    Raises:
+        PlanningError: no path is left (``no_feasible_path``).
+    """
+    reasons = paths.reasons
+    dropped: list[tuple[int, int]] = []
+    while True:
+        best_paths, best_scores, chosen = _select(scores, reasons)
+        path = int(best_paths[chosen])
+        grasp = grasp_of_path(
+            centres, paths.approach, paths.closing, paths.depths, paths.widths, chosen, path
+        )
+        reason = clearance_reason(grasp, samples.voxel_points, samples.voxel_size, gripper)
+        if reason is None:
+            return best_paths, best_scores, chosen, np.array(dropped, np.int64).reshape(-1, 2)
+        reasons[chosen, path] = reason
+        dropped.append((chosen, path))
+        if len(dropped) >= config.max_dropped:
+            reasons[reasons == FEASIBLE] = NOT_CHECKED
+            continue  # _select raises, naming the dropped paths' reasons
+        row = reasons[chosen : chosen + 1]  # a view: the checks update the plan's arrays
+        if not (row == FEASIBLE).any() and (row == NOT_CHECKED).any():
+            row[row == NOT_CHECKED] = FEASIBLE
+            k = slice(chosen, chosen + 1)
+            object_checks(
+                samples.voxel_points,
+                samples.voxel_size,
+                centres[k],
+                paths.approach,
+                paths.closing[k],
+                scores[k],
+                paths.depth_low[k],
+                paths.depth_high[k],
+                row,
+                paths.depths[k],
+                paths.widths[k],
+                gripper,
+                config,
+                table_z + config.table_clearance,
+                gripper.approach_distance,
+            )
 
 
 @functools.lru_cache(maxsize=1)

@@ -16,6 +16,12 @@ REASONS: tuple[str, ...] = (
     "not_checked",
     "nothing_between_pads",
     "too_shallow",
+    # The clearance check of the chosen grasp against the voxels (planner.clearance): a path
+    # that passed every check above and was dropped before it was chosen.
+    "fingers_hit_voxels",
+    "approach_hits_voxels",
+    "nothing_between_fingers",
+    "wider_than_opening",
 )
 (
     FEASIBLE,
@@ -26,7 +32,18 @@ REASONS: tuple[str, ...] = (
     NOT_CHECKED,
     NOTHING_BETWEEN_PADS,
     TOO_SHALLOW,
-) = range(8)
+    FINGERS_HIT_VOXELS,
+    APPROACH_HITS_VOXELS,
+    NOTHING_BETWEEN_FINGERS,
+    WIDER_THAN_OPENING,
+) = range(12)
+# The reasons of a path the clearance check dropped.
+DROPPED_REASONS: tuple[int, ...] = (
+    FINGERS_HIT_VOXELS,
+    APPROACH_HITS_VOXELS,
+    NOTHING_BETWEEN_FINGERS,
+    WIDER_THAN_OPENING,
+)
 
 
 class PlanningError(GraspStudioError):

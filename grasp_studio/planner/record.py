@@ -55,6 +55,9 @@ class GraspPlan:
         grasp: The chosen grasp (see :mod:`grasp_studio.grasp` for the frame).
         config: Planner settings; gripper: gripper geometry; seed: K-means seed.
         timings: Milliseconds per stage, and ``total_ms``.
+        dropped: (k, 2) ``(candidate, path)`` of each path the clearance check dropped, in
+            the order they were tried (their reason is in :attr:`reasons`, their grasp in
+            :meth:`path_grasp`); empty for the paper's method.
     """
 
     object_points: np.ndarray
@@ -91,6 +94,7 @@ class GraspPlan:
     gripper: GripperSpec = FRANKA_LIKE
     seed: int = 0
     timings: dict[str, float] = field(default_factory=dict)
+    dropped: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
 
     @property
     def n_candidates(self) -> int:
@@ -140,8 +144,16 @@ class GraspPlan:
             "best_scores": [_finite_or_none(v) for v in self.best_scores],
             "part_axis": self.part_axis.tolist(),
             "reasons": self.reason_counts(),
+            "dropped": self.dropped_paths(),
             "timings": dict(self.timings),
         }
+
+    def dropped_paths(self) -> list[dict[str, Any]]:
+        """The paths the clearance check dropped, in order: candidate, path, reason."""
+        return [
+            {"candidate": int(c), "path": int(p), "reason": REASONS[self.reasons[c, p]]}
+            for c, p in self.dropped.reshape(-1, 2)
+        ]
 
     def _arrays(self) -> dict[str, np.ndarray]:
         return {
@@ -180,7 +192,11 @@ class GraspPlan:
             GraspStudioError: ``data`` is not a plan.
         """
         try:
-            arrays = {name: _array_from_json(data[name], name) for name in _ARRAY_DTYPES}
+            arrays = {
+                name: _array_from_json(data[name], name)
+                for name in _ARRAY_DTYPES
+                if name in data or name not in _OPTIONAL_ARRAYS
+            }
             return cls._build(data, arrays)
         except (KeyError, TypeError, ValueError) as error:
             raise GraspStudioError(f"not a grasp plan ({type(error).__name__}: {error})") from None
@@ -207,7 +223,11 @@ class GraspPlan:
         try:
             with np.load(path, allow_pickle=False) as archive:
                 meta = json.loads(str(archive["meta_json"]))
-                arrays = {name: archive[name] for name in _ARRAY_DTYPES}
+                arrays = {
+                    name: archive[name]
+                    for name in _ARRAY_DTYPES
+                    if name in archive.files or name not in _OPTIONAL_ARRAYS
+                }
             return cls._build(meta, arrays)
         except FileNotFoundError:
             raise GraspStudioError(f"{path}: no such file") from None
@@ -217,10 +237,12 @@ class GraspPlan:
     @classmethod
     def _build(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> GraspPlan:
         config = dict(meta["config"])
+        dropped = arrays.pop("dropped", np.zeros((0, 2)))
         return cls(
             **{
-                name: np.asarray(arrays[name], dtype=dtype) for name, dtype in _ARRAY_DTYPES.items()
+                name: np.asarray(array, dtype=_ARRAY_DTYPES[name]) for name, array in arrays.items()
             },
+            dropped=np.asarray(dropped, dtype=np.int64).reshape(-1, 2),
             table_z=float(meta["table_z"]),
             method=meta["method"],
             voxel_size=float(meta["voxel_size"]),
@@ -259,7 +281,10 @@ _ARRAY_DTYPES: dict[str, Any] = {
     "widths": np.float64,
     "best_paths": np.int64,
     "best_scores": np.float64,
+    "dropped": np.int64,
 }
+# Arrays that plans written before them lack.
+_OPTIONAL_ARRAYS = ("dropped",)
 
 
 def _finite_or_none(value: float) -> float | None:

@@ -111,6 +111,11 @@ def predict_panel(gui: Any, view: ClientView) -> dict[str, Any]:
         "show_clusters": gui.add_checkbox("Show clusters", True),
         "show_fan": gui.add_checkbox("Show path fans", True),
         "show_removed": gui.add_checkbox("Show paths removed by the table", False),
+        "show_dropped": gui.add_checkbox(
+            "Show dropped grasps",
+            False,
+            hint="Grasps the clearance check dropped: the gripper would hit the object's voxels",
+        ),
         # Filled by the plan view: one checkbox per cluster's fan.
         "fans": gui.add_folder("Fans", expand_by_default=True),
         "candidate": gui.add_dropdown("Grasp candidate", ["chosen"]),
@@ -214,7 +219,7 @@ def bind_panels(view: ClientView) -> None:
         lambda: view.set_knob(plan_from_labels=g.plan_from.value == "Painted labels"),
         "Plan on",
     )
-    for name in ("show_prediction", "show_clusters", "show_fan", "show_removed"):
+    for name in ("show_prediction", "show_clusters", "show_fan", "show_removed", "show_dropped"):
         on(g.handles[name], plan.apply_visibility, "Display")
     on(g.candidate, plan.draw_picked, "Display")
     # Replay.

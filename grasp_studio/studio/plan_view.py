@@ -7,7 +7,9 @@ writes the panel's summary, score histogram and timings.
 The fans are drawn to be read, not to scale: each path is :func:`~grasp_studio.studio.drawing.
 fan_length` long (about half the object) instead of the planner's approach distance, the best
 few paths of each fan stand out in their score colour, the chosen one in red, and the rest are
-faint. Each fan sits under its own node (``/plan/fans/<c>``) with a checkbox of its own.
+faint. Each fan sits under its own node (``/plan/fans/<c>``) with a checkbox of its own. The
+grasps the clearance check dropped (``GraspPlan.dropped``) are drawn under ``/plan/dropped``,
+hidden until *Show dropped grasps* is ticked: their paths, and the first few grippers.
 Display toggles only change visibility: nothing is sent again.
 """
 
@@ -18,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from grasp_studio.planner import GRIPPER_HITS_TABLE, START_BELOW_TABLE
+from grasp_studio.planner import GRIPPER_HITS_TABLE, REASONS, START_BELOW_TABLE
 from grasp_studio.studio.colors import (
     AXIS_COLOR,
     BEST_PATH_COLOR,
@@ -40,6 +42,9 @@ PROBABILITY_OPACITY = 0.7
 GRIPPER_OPACITY = 0.45
 # Paths per fan drawn in full colour (lowest score among those that passed every check).
 TOP_PATHS = 5
+# Dropped grasps drawn with their gripper (the first ones tried); the rest as paths only.
+DROPPED_GRIPPERS = 6
+DROPPED_COLOR = (255, 140, 0)
 
 
 class PlanView:
@@ -145,6 +150,7 @@ class PlanView:
         length = fan_length(plan.object_points, plan.gripper.approach_distance)
         for c in range(m):
             self._draw_fan(plan, c, table_ok[c], length=length, scores_range=scores_range)
+        self._draw_dropped(plan, length)
         # The part's PCA axis, and the axis each candidate was scored against (its cluster's
         # own where that was elongated enough).
         half = 1.2 * length
@@ -207,6 +213,34 @@ class PlanView:
                 thickness_units="screen",
             )
 
+    def _draw_dropped(self, plan: Any, length: float) -> None:
+        """The grasps the clearance check dropped: their paths and the first grippers."""
+        dropped = np.asarray(getattr(plan, "dropped", np.zeros((0, 2))), dtype=np.int64)
+        if not len(dropped):
+            return
+        scene = self.view.client.scene
+        candidates, paths = dropped[:, 0], dropped[:, 1]
+        ends = plan.centroids[candidates]
+        starts = ends - 1.15 * length * plan.approach_directions[paths]
+        scene.add_line_segments(
+            "/plan/dropped/paths",
+            np.stack([starts, ends], axis=1),
+            DROPPED_COLOR,
+            thickness=2.0,
+            thickness_units="screen",
+        )
+        for k, (c, p) in enumerate(dropped[:DROPPED_GRIPPERS]):
+            grasp = plan.path_grasp(int(c), int(p))
+            draw_gripper(
+                scene,
+                f"/plan/dropped/gripper_{k}",
+                grasp.width,
+                pose=grasp.pose(),
+                spec=plan.gripper,
+                color=DROPPED_COLOR,
+                opacity=0.2,
+            )
+
     # --- per-fan checkboxes ----------------------------------------------------------------
 
     def _sync_fan_toggles(self, m: int, chosen: int) -> None:
@@ -259,6 +293,7 @@ class PlanView:
         show("/plan/clusters", bool(g.show_clusters.value))
         show("/plan/centroids", bool(g.show_clusters.value))
         show("/plan/fans", bool(g.show_fan.value))
+        show("/plan/dropped", bool(g.show_dropped.value))
         for c in range(len(self.fan_toggles)):
             show(f"/plan/fans/{c}", c not in self.hidden_fans)
             show(f"/plan/fans/{c}/removed", bool(g.show_removed.value))
@@ -295,7 +330,8 @@ class PlanView:
             f"{len(plan.graspable_points):,} graspable points  \n"
             f"candidate {picked}: best path {plan.best_paths[picked]} "
             f"(score {plan.best_scores[picked]:.2f}) · "
-            f"table removed {removed:,} of {plan.scores.size:,} paths{best_guess_note(result)}"
+            f"table removed {removed:,} of {plan.scores.size:,} paths"
+            f"{dropped_note(plan)}{best_guess_note(result)}"
         )
 
     def picked_candidate(self) -> int:
@@ -318,6 +354,18 @@ class PlanView:
         if candidate == plan.chosen_candidate:
             return plan.grasp
         return plan.path_grasp(candidate, int(plan.best_paths[candidate]))
+
+
+def dropped_note(plan: Any) -> str:
+    """The panel's count of the grasps the clearance check dropped, by reason."""
+    dropped = np.asarray(getattr(plan, "dropped", np.zeros((0, 2))), dtype=np.int64)
+    if not len(dropped):
+        return ""
+    codes = plan.reasons[dropped[:, 0], dropped[:, 1]]
+    counts = ", ".join(
+        f"{REASONS[code]} {int((codes == code).sum())}" for code in sorted(set(codes.tolist()))
+    )
+    return f"  \n**Dropped {len(dropped)} grasp(s)** before this one: {counts}"
 
 
 def best_guess_note(result: Any) -> str:
