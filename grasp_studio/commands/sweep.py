@@ -172,7 +172,17 @@ def sweep(
         )
 
 
+# The paper's Fig. 9 as its text states it (the figure itself is not in the source): density
+# 0.9 unchanged from Table I's 0.832, 0.6–0.8 about 20 points lower, 0.5 0.57; noise σ 0.3,
+# 0.6, 0.9: 0.61, 0.57, 0.57.
+PAPER_FIG9: dict[str, list[tuple[float, float]]] = {
+    "density": [(1.0, 0.832), (0.9, 0.832), (0.8, 0.63), (0.7, 0.63), (0.6, 0.63), (0.5, 0.57)],
+    "noise": [(0.0, 0.832), (0.3, 0.61), (0.6, 0.57), (0.9, 0.57)],
+}
+
+
 def _plot_sweep(rows: dict[str, list[dict[str, object]]], path: Path) -> None:
+    """The sweep's success rates beside the paper's (:data:`PAPER_FIG9`), one panel per knob."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -181,13 +191,27 @@ def _plot_sweep(rows: dict[str, list[dict[str, object]]], path: Path) -> None:
     figure, axes = plt.subplots(1, 2, figsize=(9, 3.5), sharey=True)
     labels = {"density": "point density (fraction kept)", "noise": "Gaussian noise σ (voxels)"}
     for axis, (knob, entries) in zip(axes, rows.items(), strict=True):
-        axis.plot([e["value"] for e in entries], [e["success_rate"] for e in entries], "o-")
+        axis.plot(
+            [e["value"] for e in entries],
+            [e["success_rate"] for e in entries],
+            "o-",
+            label="grasp_studio",
+        )
+        paper = PAPER_FIG9[knob]
+        axis.plot(
+            [v for v, _ in paper],
+            [r for _, r in paper],
+            "s--",
+            color="grey",
+            label="paper (its text; 0.6–0.8 ≈ −20 points)",
+        )
         axis.set_xlabel(labels[knob])
         axis.set_ylim(0.0, 1.0)
         axis.grid(alpha=0.3)
         if knob == "density":
             axis.invert_xaxis()
     axes[0].set_ylabel("grasp success rate")
+    axes[0].legend(loc="lower left", fontsize=8)
     figure.tight_layout()
     try:
         # The format is explicit: the temporary file's name does not end in .png.
