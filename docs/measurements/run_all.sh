@@ -47,6 +47,14 @@ done
 grasp-studio trials --objects "$TEST_SPLIT" --n 250 --workers 2 --json \
   > "$F/trials_dataset_test.json" 2>> "$F/errors.log"
 log trials dataset done
+for knob in "noise 0.9" "density 0.5"; do
+  set -- $knob
+  grasp-studio trials --objects $DATA --split test --$1 $2 --json \
+    > "$F/trials_test_$1${2/./}.json" 2>> "$F/errors.log"
+done
+grasp-studio trials --objects never_seen/held_back --json \
+  > "$F/trials_never_seen_held_back.json" 2>> "$F/errors.log"
+log trials split and never-seen done
 grasp-studio trials --objects generated:50 --workers 2 --planner paper --json \
   > "$F/trials_generated_paper.json" 2>> "$F/errors.log"
 log trials paper done
