@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from grasp_studio.dataset import GraspDataset, load_dataset
 from grasp_studio.training import TrainConfig
 
 NETWORKS = ("resunet", "unet", "encdec")
@@ -60,16 +61,14 @@ def finished_epochs(stem: Path) -> int:
         return sum(1 for _ in csv.DictReader(handle))
 
 
-def score(stem: Path, data: Path) -> dict[str, float]:
+def score(stem: Path, dataset: GraspDataset) -> dict[str, float]:
     """Validation and test IoU (category means) of a run's best checkpoint."""
     from grasp_studio.checkpoints import recorded_split
-    from grasp_studio.dataset import load_dataset
     from grasp_studio.evaluation import evaluate
     from grasp_studio.predict import Predictor
 
     checkpoint = stem.with_name(stem.name + ".safetensors")
     predictor = Predictor.from_checkpoint(checkpoint, precision="fp32")
-    dataset = load_dataset(data)
     split = recorded_split(checkpoint, predictor.info, dataset)
     return {
         name: evaluate(predictor, dataset.subset(split.indices(name))).mean_iou
@@ -103,11 +102,12 @@ def welch(first: np.ndarray, second: np.ndarray) -> tuple[float, float, float]:
 
 def summary(runs: Path, data: Path, *, epochs: int, as_json: bool) -> None:
     """Score the finished runs and print the spread and the pairwise differences."""
+    dataset = load_dataset(data)
     scores: dict[str, dict[int, dict[str, float]]] = {}
     for network, seed in itertools.product(NETWORKS, SEEDS):
         stem = run_stem(runs, network, seed)
         if finished_epochs(stem) >= epochs:
-            scores.setdefault(network, {})[seed] = score(stem, data)
+            scores.setdefault(network, {})[seed] = score(stem, dataset)
     if as_json:
         print(json.dumps(scores))
         return

@@ -15,6 +15,18 @@ DEV_DATA = REPO_ROOT.parent / "shared" / "data" / "pc-3d-grasp-ds" / "pc-3d-gras
 RESUNET_CHECKPOINT = REPO_ROOT / "checkpoints" / "resunet.safetensors"
 
 
+class ConstantPredictor:
+    """Stand-in network predicting the same probability everywhere (constructed cases)."""
+
+    architecture = "constant"
+
+    def __init__(self, value: float) -> None:
+        self.value = value
+
+    def predict(self, occupancy: np.ndarray) -> np.ndarray:
+        return np.full(np.shape(occupancy), self.value, dtype=np.float32)
+
+
 def make_rod_model(rng: np.random.Generator, r: int = 32) -> tuple[np.ndarray, np.ndarray]:
     """A hollow box with a rod sticking out; the rod is the graspable part."""
     occupancy = np.zeros((r, r, r), dtype=bool)

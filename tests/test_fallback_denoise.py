@@ -18,18 +18,7 @@ from grasp_studio.pipeline import run_pipeline
 from grasp_studio.planner import PlannerConfig, geometric_graspable_voxels, plan_on_voxels
 from grasp_studio.planner.fallback import run_lengths, solid_occupancy
 from grasp_studio.voxelize import sample_mesh_surface, voxelize_points
-
-
-class ConstantPredictor:
-    """Stand-in network predicting the same probability everywhere."""
-
-    architecture = "constant"
-
-    def __init__(self, value: float) -> None:
-        self.value = value
-
-    def predict(self, occupancy: np.ndarray) -> np.ndarray:
-        return np.full(np.shape(occupancy), self.value, dtype=np.float32)
+from tests.conftest import ConstantPredictor
 
 
 def surface_points(mesh: trimesh.Trimesh, n: int = 6000, seed: int = 0) -> np.ndarray:

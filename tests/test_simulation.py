@@ -38,6 +38,7 @@ from grasp_studio.simulation.scene import (
     voxel_collision_model,
 )
 from grasp_studio.simulation.trial import object_placement
+from tests.conftest import ConstantPredictor
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CHECKPOINT = REPO_ROOT / "checkpoints" / "resunet.safetensors"
@@ -64,18 +65,6 @@ def box_object(width: float, height: float = 0.06, name: str = "box") -> GraspOb
 
 def top_grasp(x: float, y: float, z: float, width: float = 0.08) -> Grasp:
     return Grasp.from_directions(np.array([x, y, z]), DOWN, ALONG_Y, width)
-
-
-class ConstantPredictor:
-    """Stand-in network predicting the same probability everywhere (constructed cases)."""
-
-    architecture = "constant"
-
-    def __init__(self, value: float) -> None:
-        self.value = value
-
-    def predict(self, occupancy: np.ndarray) -> np.ndarray:
-        return np.full(np.shape(occupancy), self.value, dtype=np.float32)
 
 
 def handle_grasp(mug: GraspObject, placement: dict[str, float]) -> Grasp:

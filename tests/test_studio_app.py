@@ -14,8 +14,6 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
-import viser
-from viser import ClientHandle
 from viser._gui_handles import UploadedFile
 
 from grasp_studio.checkpoints import CheckpointInfo, save_checkpoint
@@ -38,10 +36,6 @@ def make_checkpoint(path: Path, architecture: str, seed: int) -> Path:
     torch.manual_seed(seed)
     model = build_network(architecture, base_width=4, levels=2)
     return save_checkpoint(path, model, CheckpointInfo(architecture, base_width=4, levels=2))
-
-
-def synthetic_client(server: viser.ViserServer, client_id: int) -> ClientHandle:
-    return offline_client(server, client_id)
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +63,7 @@ def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Studio]:
 @pytest.fixture
 def view(studio: Studio) -> Iterator[ClientView]:
     client_id = max(studio.views, default=100) + 1
-    view = ClientView(studio, synthetic_client(studio.server, client_id))
+    view = ClientView(studio, offline_client(studio.server, client_id))
     studio.views[client_id] = view
     view.start()
     assert view.wait_applied(view.session.generation)
@@ -96,7 +90,7 @@ def test_first_object_is_drawn_with_its_labels(view: ClientView) -> None:
 
 
 def test_tabs_have_their_own_sessions(studio: Studio, view: ClientView) -> None:
-    other = ClientView(studio, synthetic_client(studio.server, 900))
+    other = ClientView(studio, offline_client(studio.server, 900))
     other.start()
     try:
         other.select_entry(studio.catalogue[2])

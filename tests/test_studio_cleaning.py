@@ -6,15 +6,7 @@ import numpy as np
 
 from grasp_studio.pipeline import run_pipeline
 from grasp_studio.studio.jobs import CleaningCache
-
-
-class ConstantPredictor:
-    """Stand-in network predicting the same probability everywhere."""
-
-    architecture = "constant"
-
-    def predict(self, occupancy: np.ndarray) -> np.ndarray:
-        return np.full(np.shape(occupancy), 0.9, dtype=np.float32)
+from tests.conftest import ConstantPredictor
 
 
 def _cloud(seed: int) -> np.ndarray:
@@ -30,8 +22,8 @@ def test_the_same_cloud_is_cleaned_once_and_plans_the_same() -> None:
     first = cache.clean(points, 0.0)
     assert cache.clean(points.copy(), 0.0) is first  # by content, not by array
     assert cache.clean(points, 0.01) is not first  # another table is another cleaning
-    kept = run_pipeline(points, ConstantPredictor(), table_z=0.0, cleaned=first)  # type: ignore[arg-type]
-    fresh = run_pipeline(points, ConstantPredictor(), table_z=0.0)  # type: ignore[arg-type]
+    kept = run_pipeline(points, ConstantPredictor(0.9), table_z=0.0, cleaned=first)  # type: ignore[arg-type]
+    fresh = run_pipeline(points, ConstantPredictor(0.9), table_z=0.0)  # type: ignore[arg-type]
     assert np.array_equal(kept.points, fresh.points)
     assert kept.plan is not None and fresh.plan is not None
     assert np.array_equal(kept.plan.grasp.position, fresh.plan.grasp.position)
