@@ -170,11 +170,13 @@ def bench_refresh(studio: Studio, repeats: int) -> dict[str, object]:
 # rendered), and stores the wall-clock time.
 WATCH_NODE = """(name) => {
     window.__benchDrawn = null;
+    window.__benchInTree = null;
     const tree = window.__viserSceneTree;
     const previous = tree.getState()[name]?.message;
     const check = () => {
         const node = tree.getState()[name];
         if (node && node.message !== previous) {
+            window.__benchInTree = Date.now();
             requestAnimationFrame(() => requestAnimationFrame(() => {
                 window.__benchDrawn = Date.now();
             }));
@@ -186,24 +188,37 @@ WATCH_NODE = """(name) => {
 }"""
 # Added after every fan of a plan: its replacement means the whole new plan is in the page.
 PLAN_NODE = "/plan/axis"
+# The page's frame interval with nothing changing: what one redraw of the scene costs there.
+IDLE_FRAMES = """(count) => new Promise((resolve) => {
+    const stamps = [];
+    const step = (now) => {
+        stamps.push(now);
+        if (stamps.length > count) resolve(stamps.slice(1).map((t, i) => t - stamps[i]));
+        else requestAnimationFrame(step);
+    };
+    requestAnimationFrame(step);
+})"""
 
 
-def page_refresh_ms(page: object, change: Callable[[], None]) -> float:
-    """Milliseconds from ``change()`` to the page having drawn the new plan."""
+def page_refresh_ms(page: object, change: Callable[[], None]) -> tuple[float, float]:
+    """Milliseconds from ``change()`` to the new plan in the page's scene tree, and to it drawn
+    (two animation frames later)."""
     page.evaluate(WATCH_NODE, PLAN_NODE)
     start = time.time() * 1e3
     change()
     page.wait_for_function("() => window.__benchDrawn !== null")
-    milliseconds = float(page.evaluate("() => window.__benchDrawn")) - start
-    print(f"  {milliseconds:.0f} ms", file=sys.stderr, flush=True)
-    return milliseconds
+    in_tree, drawn = page.evaluate("() => [window.__benchInTree, window.__benchDrawn]")
+    print(f"  in the scene tree {in_tree - start:.0f} ms, drawn {drawn - start:.0f} ms",
+          file=sys.stderr, flush=True)  # fmt: skip
+    return float(in_tree) - start, float(drawn) - start
 
 
 def bench_browser(studio: Studio, repeats: int) -> dict[str, object]:
     """A label stroke and knob changes → the new fan drawn in headless Chromium."""
     from playwright.sync_api import sync_playwright
 
-    samples: dict[str, list[float]] = {k: [] for k in ("label_stroke", "threshold", "clusters")}
+    changes = ("label_stroke", "threshold", "clusters")
+    samples: dict[str, list[tuple[float, float]]] = {k: [] for k in changes}
     with sync_playwright() as playwright:
         context = launch_headless_chromium(playwright, width=1280, height=800)
         page = context.new_page()
@@ -218,6 +233,7 @@ def bench_browser(studio: Studio, repeats: int) -> dict[str, object]:
         view.wait_applied(view.session.generation, 120)
         page.wait_for_function(f"() => !!window.__viserMutable?.nodeRefFromName?.['{PLAN_NODE}']")
         gui = view.gui
+        idle_frames_ms = page.evaluate(IDLE_FRAMES, 20)
         for k in range(repeats):
             samples["threshold"].append(
                 page_refresh_ms(
@@ -254,7 +270,11 @@ def bench_browser(studio: Studio, repeats: int) -> dict[str, object]:
         context.close()
     timings = view.session.result.timings
     return {
-        **{name: summary(values) for name, values in samples.items()},
+        **{name: summary([drawn for _, drawn in values]) for name, values in samples.items()},
+        "in_scene_tree": {
+            name: summary([in_tree for in_tree, _ in values]) for name, values in samples.items()
+        },
+        "idle_frame": summary(idle_frames_ms),
         "points": len(view.session.input_points),
         "last_pipeline_timings_ms": {k: round(v, 1) for k, v in timings.items()},
     }

@@ -9,7 +9,11 @@ Usage::
 resuming a run whose ``.state.pt`` exists, so killing it and starting it again loses at most one
 epoch. ``summary`` scores every finished run (the checkpoint keeps the best epoch by validation
 IoU) on its recorded split, then prints per network the mean, the spread and a 95 % t-interval
-over the seeds, and for each pair of networks the difference with a Welch 95 % interval.
+over the seeds, and for each pair of networks the mean difference with a paired 95 % t-interval.
+
+A run's seed also seeds its train/val/test split (``TrainConfig.split_seed`` left unset), so the
+seeds measure the spread over splits and initialisations together, and seed ``s`` of every
+network is trained and scored on the same split ``s``: the networks are compared split by split.
 """
 
 from __future__ import annotations
@@ -84,20 +88,15 @@ def interval(values: np.ndarray) -> tuple[float, float]:
     return float(values.mean() - half), float(values.mean() + half)
 
 
-def welch(first: np.ndarray, second: np.ndarray) -> tuple[float, float, float]:
-    """Mean difference ``first − second`` and its Welch 95 % interval."""
-    difference = float(first.mean() - second.mean())
-    if len(first) < 2 or len(second) < 2:
-        return difference, float("nan"), float("nan")
-    var_first, var_second = first.var(ddof=1) / len(first), second.var(ddof=1) / len(second)
-    error = np.sqrt(var_first + var_second)
-    if error == 0:
-        return difference, difference, difference
-    freedom = (var_first + var_second) ** 2 / (
-        var_first**2 / (len(first) - 1) + var_second**2 / (len(second) - 1)
-    )
-    half = float(stats.t.ppf(0.975, freedom) * error)
-    return difference, difference - half, difference + half
+def paired(first: dict[int, float], second: dict[int, float]) -> tuple[float, float, float, int]:
+    """Mean of ``first − second`` over the seeds both have, its paired 95 % t-interval, and the
+    number of pairs (NaN bounds for fewer than two)."""
+    common = sorted(set(first) & set(second))
+    differences = np.array([first[seed] - second[seed] for seed in common])
+    if len(differences) == 0:
+        return float("nan"), float("nan"), float("nan"), 0
+    low, high = interval(differences)
+    return float(differences.mean()), low, high, len(differences)
 
 
 def summary(runs: Path, data: Path, *, epochs: int, as_json: bool) -> None:
@@ -123,13 +122,13 @@ def summary(runs: Path, data: Path, *, epochs: int, as_json: bool) -> None:
                 f"95% [{low:.1f}, {high:.1f}]  ({seeds})"
             )
         for first, second in itertools.combinations(scores, 2):
-            difference, low, high = welch(
-                100 * np.array([s[split] for s in scores[first].values()]),
-                100 * np.array([s[split] for s in scores[second].values()]),
+            difference, low, high, pairs = paired(
+                {seed: 100 * result[split] for seed, result in scores[first].items()},
+                {seed: 100 * result[split] for seed, result in scores[second].items()},
             )
             print(
-                f"  {first} − {second}: {difference:+.1f} points, "
-                f"Welch 95% [{low:+.1f}, {high:+.1f}]"
+                f"  {first} − {second}: {difference:+.1f} points over {pairs} shared splits, "
+                f"paired 95% [{low:+.1f}, {high:+.1f}]"
             )
 
 

@@ -49,10 +49,10 @@ grasp-studio trials --objects "$TEST_SPLIT" --n 250 --workers 2 --json \
 log trials dataset done
 for knob in "noise 0.9" "density 0.5"; do
   set -- $knob
-  grasp-studio trials --objects $DATA --split test --$1 $2 --json \
+  grasp-studio trials --objects $DATA --split test --$1 $2 --workers 2 --json \
     > "$F/trials_test_$1${2/./}.json" 2>> "$F/errors.log"
 done
-grasp-studio trials --objects never_seen/held_back --json \
+grasp-studio trials --objects never_seen/held_back --workers 2 --json \
   > "$F/trials_never_seen_held_back.json" 2>> "$F/errors.log"
 log trials split and never-seen done
 grasp-studio trials --objects generated:50 --workers 2 --planner paper --json \
@@ -63,7 +63,7 @@ log bench done
 python scripts/measure_density.py --checkpoint checkpoints/resunet.safetensors --threads 2 --json \
   > "$F/density.json" 2>> "$F/errors.log"
 log density done
-grasp-studio sweep --objects generated:10 --density 1.0,0.9,0.8,0.7,0.6,0.5 --noise 0,0.3,0.6,0.9 \
+grasp-studio sweep --objects generated:10 --density 1.0,0.9,0.8,0.7,0.6,0.5 --noise 0,0.3,0.6,0.9 --workers 2 \
   --out "$F/sweep" > "$F/sweep.txt" 2>> "$F/errors.log"
 log sweep done
 rm -rf "$TEST_SPLIT"
