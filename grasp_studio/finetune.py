@@ -54,8 +54,8 @@ class FinetuneConfig:
     """How a network is taught from label sets (the ``grasp-studio finetune`` options)."""
 
     # The defaults: 5 labelled bottles (a category the shipped sparse Res-U-Net has never
-    # seen) lift the IoU on 5 other bottles from 0 to 0.61-0.69 (three seeds), and the test
-    # IoU of its own categories drops by 2.1-2.4 points; about 30 s of one core
+    # seen) lift the IoU on 5 other bottles from 0.37 to 0.75-0.82 (three seeds), and the test
+    # IoU of its own categories drops by 0.4-2.8 points; about 30 s of one core
     # (docs/training.md, "Teaching from labels").
     steps: int = 60
     """Optimiser steps (the budget the learning rate decays over)."""
