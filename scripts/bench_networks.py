@@ -1,10 +1,14 @@
 """The dense network, the dense network on ONNX Runtime, and the sparse network, side by side.
 
-On the same grids (the checkpoints' test split of the paper's dataset), in one run:
+In one run:
 
-* forward latency at batch 1 (median over the grids and repeats);
-* one training step at batch 16 (RMSprop, the training loss; ONNX Runtime only infers);
-* the test IoU (category mean) of each.
+* forward latency at batch 1 (median over the grids and repeats), on the same test grids of
+  the paper's dataset for every way;
+* one training step at batch 16 (RMSprop, the training loss; ONNX Runtime only infers), on the
+  same 16 grids for both networks;
+* the test IoU (category mean) of each, on the test split its checkpoint records. When the two
+  checkpoints record different splits (a network's seed also draws its split), each is scored
+  on its own test models, and the report says so (``same_test_split``).
 
     python scripts/bench_networks.py [--threads 2] [--json]
 
@@ -133,27 +137,35 @@ def main() -> None:
     sparse, sparse_info = load_checkpoint(args.sparse)
     dense, dense_info = load_checkpoint(args.dense)
     data = load_dataset(args.data)
-    test = data.subset(recorded_split(args.sparse, sparse_info, data).indices("test"))
-    dense_test = data.subset(recorded_split(args.dense, dense_info, data).indices("test"))
-    if dense_test.sha256 != test.sha256 or dense_test.categories != test.categories:
-        raise SystemExit("the two checkpoints record different test splits")
-    # Spread over the categories: every k-th test grid.
+    sparse_split = recorded_split(args.sparse, sparse_info, data)
+    dense_split = recorded_split(args.dense, dense_info, data)
+    same_split = np.array_equal(sparse_split.test, dense_split.test)
+    test = data.subset(dense_split.test)
+    sparse_test = data.subset(sparse_split.test)
+    # Spread over the categories: every k-th test grid (of the dense network's split).
     picks = np.linspace(0, len(test) - 1, min(args.latency_grids, len(test))).astype(int)
     grids = test.occupancy[picks]
 
     with tempfile.TemporaryDirectory() as folder:
         session = _onnx_session(dense, Path(folder), args.threads)
-        ways: dict[str, Callable[[np.ndarray], np.ndarray]] = {
-            f"dense {dense_info.architecture}, torch fp32": partial(_torch_probabilities, dense),
-            f"dense {dense_info.architecture}, ONNX Runtime fp32": partial(
-                _onnx_probabilities, session
+        ways: dict[str, tuple[Callable[[np.ndarray], np.ndarray], GraspDataset]] = {
+            f"dense {dense_info.architecture}, torch fp32": (
+                partial(_torch_probabilities, dense),
+                test,
             ),
-            f"{sparse_info.architecture}, torch fp32": partial(_torch_probabilities, sparse),
+            f"dense {dense_info.architecture}, ONNX Runtime fp32": (
+                partial(_onnx_probabilities, session),
+                test,
+            ),
+            f"{sparse_info.architecture}, torch fp32": (
+                partial(_torch_probabilities, sparse),
+                sparse_test,
+            ),
         }
         report: dict[str, Any] = {}
-        for name, infer in ways.items():
+        for name, (infer, own_test) in ways.items():
             latencies = [_median_ms(partial(infer, grid[None]), args.repeats) for grid in grids]
-            iou = evaluate_probabilities(infer(test.occupancy), test)
+            iou = evaluate_probabilities(infer(own_test.occupancy), own_test)
             report[name] = {
                 "forward_ms_batch1": statistics.median(latencies),
                 "test_iou": iou.mean_iou,
@@ -171,12 +183,16 @@ def main() -> None:
         "threads": args.threads,
         "precision": "fp32",
         "latency_grids": len(grids),
+        "same_test_split": bool(same_split),
+        "split_seeds": {"dense": dense_split.seed, "sparse": sparse_split.seed},
         "ways": report,
     }
     if args.json:
         print(json.dumps(result))
         return
     print(f"{describe_cpu(cpu)}, {args.threads} threads, fp32; {len(grids)} test grids")
+    if not same_split:
+        print("the checkpoints record different splits: each test IoU is on its own test models")
     print(f"{'':<44}{'forward ms':>12}{'step ms':>10}{'test IoU':>10}")
     for name, row in report.items():
         step = row.get("train_step_ms_batch16")
