@@ -110,6 +110,9 @@ def summary(runs: Path, data: Path, *, epochs: int, as_json: bool) -> None:
     if as_json:
         print(json.dumps(scores))
         return
+    for network, by_seed in scores.items():
+        best = max(by_seed, key=lambda seed: by_seed[seed]["val"])
+        print(f"{network}: seed {best} is the best by validation (the one to ship)")
     for split in ("val", "test"):
         print(f"{split} IoU (category mean, %), runs of {epochs} epochs")
         for network, by_seed in scores.items():
