@@ -60,6 +60,9 @@ grasp-studio trials --objects generated:50 --workers 2 --planner paper --json \
 log trials paper done
 grasp-studio bench --json > "$F/bench.json" 2>> "$F/errors.log"
 log bench done
+python scripts/bench_networks.py --json --threads 2 --latency-grids 10 --repeats 2 \
+  --step-repeats 2 --data $DATA > "$F/bench_networks.json" 2>> "$F/errors.log"
+log bench_networks done
 python scripts/measure_density.py --checkpoint checkpoints/resunet.safetensors --threads 2 --json \
   > "$F/density.json" 2>> "$F/errors.log"
 log density done
