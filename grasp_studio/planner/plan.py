@@ -187,23 +187,7 @@ def _plan_grasp(
     )
     tick = _lap(timings, "score_ms", tick)
     if config.method == "improved":
-        object_checks(
-            samples.voxel_points,
-            samples.voxel_size,
-            centres,
-            paths.approach,
-            paths.closing,
-            scores,
-            paths.depth_low,
-            paths.depth_high,
-            paths.reasons,
-            paths.depths,
-            paths.widths,
-            gripper,
-            config,
-            table_z + config.table_clearance,
-            gripper.approach_distance,
-        )
+        _check_objects(centres, scores, paths, samples, gripper, config, table_z)
         tick = _lap(timings, "object_check_ms", tick)
     if config.method == "improved" and config.clearance_check:
         best_paths, best_scores, chosen, dropped = _select_clear(
@@ -402,6 +386,38 @@ def _table_filter(
     )
 
 
+def _check_objects(
+    centres: np.ndarray,
+    scores: np.ndarray,
+    paths: _Paths,
+    samples: _Samples,
+    gripper: GripperSpec,
+    config: PlannerConfig,
+    table_z: float,
+    candidates: slice = slice(None),
+) -> None:
+    """The improved method's object checks (:func:`object_checks`) on the ``candidates`` rows,
+    in place: a slice gives views, so the checks update the plan's reasons, depths and widths."""
+    k = candidates
+    object_checks(
+        samples.voxel_points,
+        samples.voxel_size,
+        centres[k],
+        paths.approach,
+        paths.closing[k],
+        scores[k],
+        paths.depth_low[k],
+        paths.depth_high[k],
+        paths.reasons[k],
+        paths.depths[k],
+        paths.widths[k],
+        gripper,
+        config,
+        table_z + config.table_clearance,
+        gripper.approach_distance,
+    )
+
+
 def _select(scores: np.ndarray, reasons: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """Per candidate its lowest-scoring feasible path; the candidate whose best is lowest.
 
@@ -464,26 +480,11 @@ def _select_clear(
         if len(dropped) >= config.max_dropped:
             reasons[reasons == FEASIBLE] = NOT_CHECKED
             continue  # _select raises, naming the dropped paths' reasons
-        row = reasons[chosen : chosen + 1]  # a view: the checks update the plan's arrays
+        row = reasons[chosen : chosen + 1]
         if not (row == FEASIBLE).any() and (row == NOT_CHECKED).any():
             row[row == NOT_CHECKED] = FEASIBLE
-            k = slice(chosen, chosen + 1)
-            object_checks(
-                samples.voxel_points,
-                samples.voxel_size,
-                centres[k],
-                paths.approach,
-                paths.closing[k],
-                scores[k],
-                paths.depth_low[k],
-                paths.depth_high[k],
-                row,
-                paths.depths[k],
-                paths.widths[k],
-                gripper,
-                config,
-                table_z + config.table_clearance,
-                gripper.approach_distance,
+            _check_objects(
+                centres, scores, paths, samples, gripper, config, table_z, slice(chosen, chosen + 1)
             )
 
 
