@@ -13,8 +13,7 @@ from pathlib import Path
 
 from grasp_studio import generate_object
 from grasp_studio.objects import KNOWN_CATEGORIES
-from grasp_studio.simulation import TrialConfig
-from grasp_studio.simulation.batch import run_trials
+from grasp_studio.simulation import BatchConfig, TrialConfig, run_trials
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -29,8 +28,8 @@ def main(per_category: int, workers: int) -> None:
     summary = run_trials(
         objects,
         REPO / "checkpoints" / "resunet.safetensors",
-        config=TrialConfig(perception="cameras"),
-        workers=workers,
+        TrialConfig(perception="cameras"),
+        BatchConfig(workers=workers),
         progress=lambda r: print(f"  {r.object_name}: {'ok' if r.success else r.failure_mode}"),
     )
     print(summary.table())

@@ -90,8 +90,14 @@ def load_label_set(label_path: str | Path, object_path: str | Path | None = None
             object's, see :func:`~grasp_studio.objects.labels.check_labels_fit`); the message
             is one line and names the label file.
     """
-    from grasp_studio.objects import LABEL_SUFFIX, ObjectLoadError, load_labels, load_object
-    from grasp_studio.objects.labels import check_labels_fit, label_points_in_scale
+    from grasp_studio.objects import (
+        LABEL_SUFFIX,
+        ObjectLoadError,
+        check_labels_fit,
+        label_points_in_scale,
+        load_labels,
+        load_object,
+    )
 
     label_path = Path(label_path)
     try:

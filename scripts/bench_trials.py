@@ -25,13 +25,20 @@ from typing import Any
 
 import numpy as np
 
-from grasp_studio.commands.simulation import DEFAULT_CHECKPOINT, load_trial_objects
+from grasp_studio.commands.batch import ObjectSource
 from grasp_studio.objects import GraspObject
 from grasp_studio.planner import PlannerConfig, plan_on_labels
+from grasp_studio.resources import DEFAULT_CHECKPOINT
 from grasp_studio.rotations import yaw_matrix
-from grasp_studio.simulation import TrialConfig, TrialResult, run_trial
-from grasp_studio.simulation.batch import run_trials, trial_seeds
-from grasp_studio.simulation.trial import object_placement
+from grasp_studio.simulation import (
+    BatchConfig,
+    TrialConfig,
+    TrialResult,
+    object_placement,
+    run_trial,
+    run_trials,
+    trial_seeds,
+)
 
 
 def oracle_trial(obj: GraspObject, seed: int, config: TrialConfig) -> dict[str, Any]:
@@ -83,7 +90,7 @@ def main() -> None:
     parser.add_argument("--oracle", action="store_true")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
-    objects = load_trial_objects(args.objects, per_category=args.per_category)
+    objects = ObjectSource(args.objects, per_category=args.per_category).load(args.checkpoint)
     config = TrialConfig(
         perception=args.perception,
         density=args.density,
@@ -128,10 +135,10 @@ def main() -> None:
         batch = run_trials(
             objects,
             args.checkpoint,
-            trials_per_object=args.trials_per_object,
-            seed=args.seed,
-            config=config,
-            workers=args.workers,
+            config,
+            BatchConfig(
+                trials_per_object=args.trials_per_object, seed=args.seed, workers=args.workers
+            ),
             progress=report,
         )
         print(file=sys.stderr)

@@ -18,8 +18,7 @@ import trimesh
 
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.objects import GraspObject
-from grasp_studio.simulation import TrialConfig
-from grasp_studio.simulation.batch import result_from_record, run_trials
+from grasp_studio.simulation import BatchConfig, TrialConfig, result_from_record, run_trials
 from grasp_studio.simulation.trial_log import TrialLog
 from tests.conftest import RESUNET_CHECKPOINT
 
@@ -51,8 +50,8 @@ def _outcomes(results: list) -> list[tuple]:
 @needs_checkpoint
 def test_a_stopped_batch_keeps_what_finished_and_resumes_to_the_same_results() -> None:
     objects = [_box("narrow", 0.03), _box("wide", 0.05)]
-    kwargs = {"trials_per_object": 1, "seed": 3, "config": QUICK}
-    whole = run_trials(objects, RESUNET_CHECKPOINT, **kwargs)
+    batch = BatchConfig(trials_per_object=1, seed=3)
+    whole = run_trials(objects, RESUNET_CHECKPOINT, QUICK, batch)
     stop = threading.Event()
     streamed = []
 
@@ -60,7 +59,9 @@ def test_a_stopped_batch_keeps_what_finished_and_resumes_to_the_same_results() -
         streamed.append(result)
         stop.set()
 
-    stopped = run_trials(objects, RESUNET_CHECKPOINT, progress=stop_after_one, stop=stop, **kwargs)
+    stopped = run_trials(
+        objects, RESUNET_CHECKPOINT, QUICK, batch, progress=stop_after_one, stop=stop
+    )
     assert stopped.interrupted and stopped.n_trials == 1 and stopped.n_planned == 2
     assert stopped.to_json()["interrupted"] and stopped.to_json()["n_planned"] == 2
     # Resumed from the trials log's records, as the command does.
@@ -68,7 +69,7 @@ def test_a_stopped_batch_keeps_what_finished_and_resumes_to_the_same_results() -
     completed = {n: result_from_record(r) for n, r in enumerate(records)}
     rerun = []
     resumed = run_trials(
-        objects, RESUNET_CHECKPOINT, completed=completed, progress=rerun.append, **kwargs
+        objects, RESUNET_CHECKPOINT, QUICK, batch, completed=completed, progress=rerun.append
     )
     assert len(rerun) == 1 and not resumed.interrupted
     assert _outcomes(resumed.results) == _outcomes(whole.results)

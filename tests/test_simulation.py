@@ -21,6 +21,7 @@ from grasp_studio.objects import GraspObject, generate_object
 from grasp_studio.planner import PlannerConfig
 from grasp_studio.simulation import (
     FAILURE_MODES,
+    BatchConfig,
     Replay,
     ReplayError,
     TrialConfig,
@@ -298,16 +299,16 @@ def test_ray_and_local_backends_agree(tmp_path: Path) -> None:
     ray = pytest.importorskip("ray")
     import shutil
 
-    from grasp_studio.simulation.batch import run_trials
+    from grasp_studio.simulation import BatchConfig, run_trials
 
     # A private copy: the training job rewrites the shipped checkpoint while tests run.
     checkpoint = Path(shutil.copy(CHECKPOINT, tmp_path / "resunet.safetensors"))
     objects = [generate_object("mug", 0), generate_object("knife", 0)]
     config = TrialConfig(perception="complete", shake=False)
-    local = run_trials(objects, checkpoint, seed=7, config=config)
+    local = run_trials(objects, checkpoint, config, BatchConfig(seed=7))
     ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
     try:
-        remote = run_trials(objects, checkpoint, seed=7, config=config, backend="ray")
+        remote = run_trials(objects, checkpoint, config, BatchConfig(seed=7, backend="ray"))
     finally:
         ray.shutdown()
     assert [r.seed for r in remote.results] == [r.seed for r in local.results] == [7, 8]
@@ -401,22 +402,22 @@ def test_a_corrupt_checkpoint_is_refused_before_any_worker_starts(
     garbage = tmp_path / "garbage.safetensors"
     garbage.write_bytes(b"\x00" * 100)
     with pytest.raises(CheckpointError, match="garbage"):
-        batch.run_trials(objects, garbage, workers=2)
+        batch.run_trials(objects, garbage, batch=BatchConfig(workers=2))
     with pytest.raises(CheckpointError, match="garbage"):  # in this process, as before
-        batch.run_trials(objects, garbage, workers=1)
+        batch.run_trials(objects, garbage)
     # A readable header with truncated weights passes the header check but not the load.
     model = build_network("unet", base_width=4, levels=2)
     good = save_checkpoint(tmp_path / "net.safetensors", model, CheckpointInfo("unet", 4, 2))
     truncated = tmp_path / "truncated.safetensors"
     truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
     with pytest.raises(CheckpointError, match="truncated"):
-        batch.run_trials(objects, truncated, workers=2)
+        batch.run_trials(objects, truncated, batch=BatchConfig(workers=2))
     with pytest.raises(CheckpointError, match="no such checkpoint"):
-        batch.run_trials(objects, tmp_path / "absent.safetensors", workers=2)
+        batch.run_trials(objects, tmp_path / "absent.safetensors", batch=BatchConfig(workers=2))
 
 
 def test_sweep_plot_is_written_atomically_with_umask_permissions(tmp_path: Path) -> None:
-    from grasp_studio.commands.sweep import _plot_sweep
+    from grasp_studio.commands.sweep import plot_sweep
 
     rows: dict[str, list[dict[str, object]]] = {
         "density": [{"value": 1.0, "success_rate": 0.9}, {"value": 0.5, "success_rate": 0.8}],
@@ -425,7 +426,7 @@ def test_sweep_plot_is_written_atomically_with_umask_permissions(tmp_path: Path)
     path = tmp_path / "sweep.png"
     previous = os.umask(0o022)
     try:
-        _plot_sweep(rows, path)
+        plot_sweep(rows, path)
     finally:
         os.umask(previous)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -435,16 +436,16 @@ def test_sweep_plot_is_written_atomically_with_umask_permissions(tmp_path: Path)
 
 def test_trials_split_takes_the_checkpoint_test_models() -> None:
     from grasp_studio.checkpoints import read_checkpoint_info
-    from grasp_studio.commands.simulation import load_trial_objects
+    from grasp_studio.commands.batch import ObjectSource
     from grasp_studio.errors import GraspStudioError
 
     data_zip = Path("/work/shared/data/pc-3d-grasp-ds/pc-3d-grasp-ds-dev.zip")
     checkpoint = Path("checkpoints/resunet.safetensors")
     with pytest.raises(GraspStudioError, match="dataset layout"):
-        load_trial_objects("generated:1", split="test", checkpoint=checkpoint)
+        ObjectSource("generated:1", split="test").load(checkpoint)
     if not data_zip.is_file():
         pytest.skip(f"{data_zip} not present")
-    objects = load_trial_objects(str(data_zip), split="test", checkpoint=checkpoint)
+    objects = ObjectSource(str(data_zip), split="test").load(checkpoint)
     assert len(objects) == len(read_checkpoint_info(checkpoint).split["test"])
     assert len({o.name for o in objects}) == len(objects)
 

@@ -9,8 +9,9 @@ from typing import Annotated
 
 import tyro
 
-from grasp_studio.commands import CHECKPOINT_DIR, DEFAULT_CHECKPOINT, DEFAULT_DATA, JsonFlag
+from grasp_studio.commands import JsonFlag
 from grasp_studio.finetune import FinetuneConfig, FinetuneProgress, user_networks_dir
+from grasp_studio.resources import CHECKPOINT_DIR, DEFAULT_CHECKPOINT, DEFAULT_DATA
 
 
 def finetune(

@@ -11,8 +11,8 @@ from typing import Annotated, Literal
 
 import tyro
 
-from grasp_studio.commands import DEFAULT_CHECKPOINT, DEFAULT_DATA
 from grasp_studio.errors import GraspStudioError
+from grasp_studio.resources import DEFAULT_CHECKPOINT, DEFAULT_DATA
 from grasp_studio.training import TrainConfig
 
 

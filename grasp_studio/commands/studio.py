@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from grasp_studio.commands import CHECKPOINT_DIR, SAMPLE_OBJECTS
+from grasp_studio.resources import CHECKPOINT_DIR, SAMPLE_OBJECTS
 
 
 def is_loopback(host: str) -> bool:
@@ -46,7 +46,7 @@ def app(
     """
     from grasp_studio.checkpoints import load_checkpoint
     from grasp_studio.errors import GraspStudioError
-    from grasp_studio.studio.server import Studio, StudioConfig
+    from grasp_studio.studio import Studio, StudioConfig
 
     if not objects.is_dir():
         raise GraspStudioError(f"{objects}: not a folder of objects")

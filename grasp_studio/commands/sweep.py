@@ -4,25 +4,57 @@ figure (Fig. 9)."""
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Annotated
 
-from grasp_studio.commands import DEFAULT_CHECKPOINT, JsonFlag
-from grasp_studio.commands.simulation import (
-    _check_checkpoint,
-    _checkpoint_digest,
-    _completed_trials,
-    _interrupted_exit,
-    _run_batch,
-    _stop_on_interrupt,
-    _trial_config,
-    load_trial_objects,
+from grasp_studio.commands.batch import (
+    ObjectSource,
+    OutputOptions,
+    TrialOptions,
+    check_checkpoint,
+    completed_trials,
+    interrupted_exit,
+    run_batch,
+    run_settings,
+    stop_on_interrupt,
 )
+from grasp_studio.commands.simulation import Group
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.files import atomic_write, atomic_write_text
+from grasp_studio.simulation import BatchConfig
 
 if TYPE_CHECKING:
     from grasp_studio.simulation import TrialResult
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """Every option of ``grasp-studio sweep``.
+
+    Attributes:
+        source: The objects.
+        density: Comma-separated densities to test (noise 0).
+        noise: Comma-separated noise σ in voxels of the 32³ grid to test (density 1).
+        trial: What shapes each trial.
+        batch: Seeds (the same trials at every setting), counts and workers.
+        output: Where the records go: sweep.json and sweep.png besides the batch's files.
+    """
+
+    source: Annotated[ObjectSource, Group]
+    density: str = "1.0,0.9,0.8,0.7,0.6,0.5"
+    noise: str = "0,0.3,0.6,0.9"
+    trial: Annotated[TrialOptions, Group] = TrialOptions()
+    batch: Annotated[BatchConfig, Group] = BatchConfig()
+    output: Annotated[OutputOptions, Group] = OutputOptions(out=Path("sweep"))
+
+    def settings(self) -> list[tuple[str, float]]:
+        """``(knob, value)`` of every batch: the densities, then the noise levels."""
+        settings = [("density", v) for v in _float_list(self.density, "density")]
+        settings += [("noise", v) for v in _float_list(self.noise, "noise")]
+        if not settings:
+            raise GraspStudioError("nothing to sweep: give --density and/or --noise values")
+        return settings
 
 
 def _float_list(text: str, name: str) -> list[float]:
@@ -33,109 +65,46 @@ def _float_list(text: str, name: str) -> list[float]:
     return values
 
 
-def sweep(
-    *,
-    objects: str,
-    density: str = "1.0,0.9,0.8,0.7,0.6,0.5",
-    noise: str = "0,0.3,0.6,0.9",
-    trials_per_object: int = 1,
-    per_category: int = 0,
-    seed: int = 0,
-    perception: Literal["cameras", "complete"] = "cameras",
-    checkpoint: Path = DEFAULT_CHECKPOINT,
-    planner: Literal["paper", "improved"] = "improved",
-    graspable: Literal["learned", "learned+fallback", "geometry"] | None = None,
-    denoise: bool = True,
-    collision: Literal["voxels", "vhacd"] = "voxels",
-    size: float | None = None,
-    workers: int = 1,
-    backend: Literal["local", "ray"] = "local",
-    ray_address: str | None = None,
-    json_output: JsonFlag = False,
-    out: Path = Path("sweep"),
-    resume: bool = False,
-) -> None:
+def sweep(config: Annotated[SweepConfig, Group]) -> None:
     """Robustness sweep (the paper's Fig. 9): success rate vs point density and vs noise.
 
     Ctrl-C stops cleanly as for trials: OUT/summary.json covers what finished (exit 130).
 
     Args:
-        objects: As for trials (folder, file, dataset layout, generated / generated:K).
-        density: Comma-separated densities to test (noise 0).
-        noise: Comma-separated noise σ in voxels of the 32³ grid to test (density 1).
-        trials_per_object: Trials per object and setting.
-        per_category: Keep only the first M objects of each category (0: all).
-        seed: Base seed (the same trials at every setting).
-        perception: cameras or complete.
-        checkpoint: Network checkpoint.
-        planner: paper or improved.
-        graspable: learned, learned+fallback or geometry (as for trials).
-        denoise: Clean the perceived points before voxelizing (as for trials).
-        collision: voxels or vhacd.
-        size: Longest side in metres for every object.
-        workers: Parallel workers.
-        backend: local or ray.
-        ray_address: Ray cluster address.
-        json_output: Print the sweep as one JSON object.
-        out: Folder (created, or an existing one) for sweep.json and sweep.png, trials.jsonl
-            (one line per trial, written as each ends) and run.json (the settings).
-        resume: Run only the trials not yet in OUT/trials.jsonl (same settings).
+        config: The options.
     """
-    if out.exists() and not out.is_dir():
-        raise GraspStudioError(f"--out {out}: is a file, not a folder")
-    loaded = load_trial_objects(objects, size=size, per_category=per_category)
-    settings = [("density", v) for v in _float_list(density, "density")]
-    settings += [("noise", v) for v in _float_list(noise, "noise")]
-    if not settings:
-        raise GraspStudioError("nothing to sweep: give --density and/or --noise values")
-    _check_checkpoint(checkpoint)
-    from grasp_studio.simulation.trial_log import TrialLog
+    output, checkpoint, batch = config.output, config.trial.checkpoint, config.batch
+    if output.out is None:
+        raise GraspStudioError("sweep needs an --out folder")
+    output.check()
+    out = output.out
+    loaded = config.source.load(checkpoint)
+    settings = config.settings()
+    check_checkpoint(checkpoint)
+    from grasp_studio.simulation import TrialLog
 
-    run_settings = {
-        "command": "sweep",
-        "objects": objects,
-        "settings": settings,
-        "trials_per_object": trials_per_object,
-        "per_category": per_category,
-        "seed": seed,
-        "perception": perception,
-        "checkpoint_sha256": _checkpoint_digest(checkpoint),
-        "planner": planner,
-        "graspable": graspable,
-        "denoise": denoise,
-        "collision": collision,
-        "size": size,
-    }
     rows: dict[str, list[dict[str, object]]] = {"density": [], "noise": []}
     interrupted = False
-    with TrialLog(out, run_settings, resume=resume) as log, _stop_on_interrupt() as stop:
+    run_json = run_settings("sweep", config, checkpoint)
+    with TrialLog(out, run_json, resume=output.resume) as log, stop_on_interrupt() as stop:
         for knob, value in settings:
-            config = _trial_config(
-                perception,
-                value if knob == "density" else 1.0,
-                value if knob == "noise" else 0.0,
-                planner,
-                collision,
-                graspable=graspable,
-                denoise=denoise,
+            trial_config = config.trial.trial_config(
+                density=value if knob == "density" else 1.0,
+                noise=value if knob == "noise" else 0.0,
             )
             previous = [r for r in log.records if (r.get("knob"), r.get("value")) == (knob, value)]
 
             def keep(result: TrialResult, knob: str = knob, value: float = value) -> None:
                 log.write({"knob": knob, "value": value, **result.to_json()})
 
-            summary = _run_batch(
+            summary = run_batch(
                 loaded,
                 checkpoint,
-                config,
-                trials_per_object=trials_per_object,
-                seed=seed,
-                workers=workers,
-                backend=backend,
-                ray_address=ray_address,
+                trial_config,
+                batch,
                 label=f"{knob} {value:g}",
                 stop=stop,
-                completed=_completed_trials(previous, loaded, trials_per_object, seed),
+                completed=completed_trials(previous, loaded, batch),
                 on_result=keep,
             )
             if summary.n_trials:
@@ -145,15 +114,15 @@ def sweep(
                 break
     result = {
         "n_objects": len(loaded),
-        "trials_per_object": trials_per_object,
+        "trials_per_object": batch.trials_per_object,
         "interrupted": interrupted,
         **rows,
     }
     atomic_write_text(out / "summary.json", json.dumps(result, indent=1))
     if not interrupted:
         atomic_write_text(out / "sweep.json", json.dumps(result, indent=1))
-        _plot_sweep(rows, out / "sweep.png")
-    if json_output:
+        plot_sweep(rows, out / "sweep.png")
+    if output.json_output:
         print(json.dumps(result))
     else:
         print(f"{'knob':<9}{'value':>7}{'success':>10}{'trials':>8}")
@@ -167,8 +136,8 @@ def sweep(
             print(f"wrote {out / 'sweep.json'} and {out / 'sweep.png'}")
     if interrupted:
         done = sum(int(e["n_trials"]) for entries in rows.values() for e in entries)  # type: ignore[call-overload]
-        _interrupted_exit(
-            out / "summary.json", done, len(settings) * len(loaded) * trials_per_object
+        interrupted_exit(
+            out / "summary.json", done, len(settings) * len(loaded) * batch.trials_per_object
         )
 
 
@@ -181,7 +150,7 @@ PAPER_FIG9: dict[str, list[tuple[float, float]]] = {
 }
 
 
-def _plot_sweep(rows: dict[str, list[dict[str, object]]], path: Path) -> None:
+def plot_sweep(rows: dict[str, list[dict[str, object]]], path: Path) -> None:
     """The sweep's success rates beside the paper's (:data:`PAPER_FIG9`), one panel per knob."""
     import matplotlib
 

@@ -1,22 +1,99 @@
 """PyBullet grasp trials: table scene, floating gripper, perception, execution, replays, batches.
 
-PyBullet stays behind this package: nothing outside ``grasp_studio.simulation`` imports it.
+PyBullet stays behind this package: nothing outside ``grasp_studio.simulation`` imports it, and
+other packages use only the names below (see docs/simulation.md). They are imported on first
+use, so that the command line can build its options from :class:`BatchConfig` without PyBullet.
 """
 
-from grasp_studio.simulation.perception import CameraRig, degrade_points
-from grasp_studio.simulation.replay import Replay, ReplayError
-from grasp_studio.simulation.scene import PhysicsConfig, SceneError
-from grasp_studio.simulation.trial import FAILURE_MODES, TrialConfig, TrialResult, run_trial
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from grasp_studio.simulation.batch import (
+        TrialsSummary,
+        result_from_record,
+        run_trials,
+        trial_seeds,
+    )
+    from grasp_studio.simulation.batch_config import STOP_GRACE_S, Backend, BatchConfig
+    from grasp_studio.simulation.perception import (
+        CameraRig,
+        degrade_points,
+        degrade_points_indexed,
+    )
+    from grasp_studio.simulation.replay import Replay, ReplayError
+    from grasp_studio.simulation.scene import PhysicsConfig, SceneError
+    from grasp_studio.simulation.trial import (
+        FAILURE_MODES,
+        TrialConfig,
+        TrialResult,
+        object_placement,
+        run_trial,
+    )
+    from grasp_studio.simulation.trial_log import SETTINGS_FILE, TRIALS_FILE, TrialLog
+
+# Each public name and the module that defines it.
+_HOMES: dict[str, str] = {
+    "TrialsSummary": "batch",
+    "result_from_record": "batch",
+    "run_trials": "batch",
+    "trial_seeds": "batch",
+    "STOP_GRACE_S": "batch_config",
+    "Backend": "batch_config",
+    "BatchConfig": "batch_config",
+    "CameraRig": "perception",
+    "degrade_points": "perception",
+    "degrade_points_indexed": "perception",
+    "Replay": "replay",
+    "ReplayError": "replay",
+    "PhysicsConfig": "scene",
+    "SceneError": "scene",
+    "FAILURE_MODES": "trial",
+    "TrialConfig": "trial",
+    "TrialResult": "trial",
+    "object_placement": "trial",
+    "run_trial": "trial",
+    "SETTINGS_FILE": "trial_log",
+    "TRIALS_FILE": "trial_log",
+    "TrialLog": "trial_log",
+}
 
 __all__ = [
     "FAILURE_MODES",
+    "SETTINGS_FILE",
+    "STOP_GRACE_S",
+    "TRIALS_FILE",
+    "Backend",
+    "BatchConfig",
     "CameraRig",
     "PhysicsConfig",
     "Replay",
     "ReplayError",
     "SceneError",
     "TrialConfig",
+    "TrialLog",
     "TrialResult",
+    "TrialsSummary",
     "degrade_points",
+    "degrade_points_indexed",
+    "object_placement",
+    "result_from_record",
     "run_trial",
+    "run_trials",
+    "trial_seeds",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module 'grasp_studio.simulation' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{home}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

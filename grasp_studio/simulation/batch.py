@@ -5,7 +5,7 @@ its own world from its seed alone, so the backends and the worker count give the
 (workers use one torch thread each). Results come back in trial order whatever the backend.
 
 A batch can be stopped: when its ``stop`` event is set, trials not yet started are cancelled,
-running ones get :data:`STOP_GRACE_S` seconds to finish, the workers are ended (none is left
+running ones get ``BatchConfig.grace_s`` seconds to finish, the workers are ended (none is left
 behind) and the summary holds what finished, marked ``interrupted``. Trials already done in an
 earlier run (``completed``) are not run again, so a stopped batch can be resumed.
 """
@@ -22,20 +22,18 @@ from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.grasp import Grasp
+from grasp_studio.simulation.batch_config import BatchConfig
 from grasp_studio.simulation.trial import FAILURE_MODES, TrialConfig, TrialResult, run_trial
 
 if TYPE_CHECKING:
     from grasp_studio.objects import GraspObject
 
-Backend = Literal["local", "ray"]
-# Seconds a stopped batch waits for its running trials before ending their workers.
-STOP_GRACE_S = 20.0
 # How often a waiting batch looks at its stop event.
 _POLL_S = 0.2
 
@@ -231,50 +229,38 @@ def _run_in_process(index: int, seed: int, config: TrialConfig) -> tuple[int, Tr
 def run_trials(
     objects: Sequence[GraspObject],
     checkpoint_path: str | Path,
-    *,
-    trials_per_object: int = 1,
-    seed: int = 0,
     config: TrialConfig | None = None,
-    workers: int = 1,
-    backend: Backend = "local",
-    ray_address: str | None = None,
+    batch: BatchConfig | None = None,
+    *,
     progress: Callable[[TrialResult], None] | None = None,
     completed: Mapping[int, TrialResult] | None = None,
     stop: threading.Event | None = None,
-    grace_s: float = STOP_GRACE_S,
 ) -> TrialsSummary:
-    """Run ``trials_per_object`` seeded trials of every object.
+    """Run ``batch.trials_per_object`` seeded trials of every object.
 
     Args:
         objects: The objects (each needs a mesh).
         checkpoint_path: Network checkpoint each worker loads.
-        trials_per_object: Trials per object.
-        seed: Base seed (see the module docstring for each trial's seed).
         config: Trial settings (default: :class:`TrialConfig`).
-        workers: Parallel workers (processes or Ray actors); 1 runs locally in this process.
-        backend: ``"local"`` (process pool) or ``"ray"``.
-        ray_address: Ray cluster address; None starts or reuses a local Ray.
+        batch: Seeds, counts and workers (default: :class:`BatchConfig`).
         progress: Called with each finished trial (in completion order; not for ``completed``).
         completed: Results of trials already run, by trial number (their order in
             :func:`trial_seeds`): kept as they are, not run again.
         stop: When set, the batch stops (see the module docstring).
-        grace_s: Seconds a stopped batch waits for its running trials.
 
     Returns:
         The summary, results in trial order; ``interrupted`` when stopped before the end.
 
     Raises:
         CheckpointError: the checkpoint is missing, corrupt or does not fit its network.
-        GraspStudioError: no objects, bad counts, or Ray requested but not installed.
+        GraspStudioError: no objects, or Ray requested but not installed.
     """
     if not objects:
         raise GraspStudioError("no objects to run trials on")
-    if trials_per_object < 1 or workers < 1:
-        raise GraspStudioError("trials per object and workers must be at least 1")
-    if backend not in ("local", "ray"):
-        raise GraspStudioError(f"unknown backend {backend!r}: use local or ray")
     config = config or TrialConfig()
-    specs = trial_seeds(len(objects), trials_per_object, seed)
+    batch = batch or BatchConfig()
+    workers = batch.workers
+    specs = trial_seeds(len(objects), batch.trials_per_object, batch.seed)
     results: dict[int, TrialResult] = {
         number: result for number, result in (completed or {}).items() if 0 <= number < len(specs)
     }
@@ -287,7 +273,7 @@ def run_trials(
         report(result)
 
     tick = time.perf_counter()
-    if todo and (backend == "ray" or workers > 1):
+    if todo and (batch.backend == "ray" or workers > 1):
         # Workers load the checkpoint in other processes, where a CheckpointError would surface
         # as a BrokenProcessPool (or a Ray actor error): check it here, once, before spawning.
         from grasp_studio.checkpoints import load_checkpoint
@@ -295,17 +281,17 @@ def run_trials(
         load_checkpoint(checkpoint_path)
     if not todo:
         pass
-    elif backend == "ray":
+    elif batch.backend == "ray":
         _run_ray(
             objects,
             str(checkpoint_path),
             [(n, *specs[n]) for n in todo],
             config,
             workers,
-            ray_address,
+            batch.ray_address or None,
             finished,
             stop,
-            grace_s,
+            batch.grace_s,
         )
     elif workers == 1:
         runner = _TrialRunner(objects, str(checkpoint_path), threads=None)
@@ -322,7 +308,7 @@ def run_trials(
             workers,
             finished,
             stop,
-            grace_s,
+            batch.grace_s,
         )
     ordered = [results[number] for number in sorted(results)]
     return TrialsSummary(

@@ -55,7 +55,7 @@ class CameraRig:
 
 
 @dataclass(frozen=True)
-class CameraView:
+class RenderedView:
     """Where one camera of :func:`render_object_points` stood and what it contributed.
 
     Returned to the caller only: trials use the points and keep no views.
@@ -73,7 +73,7 @@ class CameraView:
 
 def render_object_points(
     client: BulletClient, object_id: int, rig: CameraRig, *, table_z: float
-) -> tuple[np.ndarray, list[CameraView]]:
+) -> tuple[np.ndarray, list[RenderedView]]:
     """Render every camera with the CPU renderer and back-project the object's pixels.
 
     The segmentation mask keeps only pixels of ``object_id``; depth is turned into world points
@@ -119,7 +119,7 @@ def render_object_points(
         homogeneous = ndc @ inverse.T
         points = homogeneous[:, :3] / homogeneous[:, 3:4]
         all_points.append(points)
-        views.append(CameraView(eye=eye, target=target, n_points=len(points)))
+        views.append(RenderedView(eye=eye, target=target, n_points=len(points)))
     return np.concatenate(all_points) if all_points else np.zeros((0, 3)), views
 
 

@@ -30,8 +30,25 @@ The viser wiring:
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 from grasp_studio.errors import GraspStudioError
+
+if TYPE_CHECKING:
+    from grasp_studio.studio.server import Studio, StudioConfig
+
+__all__ = ["Studio", "StudioConfig", "StudioError"]
 
 
 class StudioError(GraspStudioError):
     """A studio action that cannot be done (no object, unknown network, bad label name)."""
+
+
+def __getattr__(name: str) -> Any:
+    # The server (viser, torch) is imported on first use: the plain classes of this package
+    # are used without it.
+    if name in ("Studio", "StudioConfig"):
+        from grasp_studio.studio import server
+
+        return getattr(server, name)
+    raise AttributeError(f"module 'grasp_studio.studio' has no attribute {name!r}")

@@ -13,13 +13,15 @@ from pathlib import Path
 from grasp_studio.objects import (
     GENERATED_CATEGORIES,
     KNOWN_CATEGORIES,
+    LABEL_SUFFIX,
+    MESH_SUFFIXES,
+    POINT_CLOUD_SUFFIXES,
     GraspObject,
     generate_object,
+    guess_category,
     list_object_files,
     load_object,
 )
-from grasp_studio.objects.loading import MESH_SUFFIXES, POINT_CLOUD_SUFFIXES, guess_category
-from grasp_studio.objects.records import LABEL_SUFFIX
 from grasp_studio.studio import StudioError
 
 # Uploads arrive whole in memory (viser buffers them): refuse anything bigger than this.

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from grasp_studio.grasp import Grasp
-from grasp_studio.objects.records import GraspObject
+from grasp_studio.objects import GraspObject
 from grasp_studio.rotations import yaw_matrix
 from grasp_studio.studio import StudioError
 from grasp_studio.studio.networks import NetworkRegistry
@@ -165,8 +165,7 @@ def run_grasp_trial(
     Raises:
         StudioError: the object has no mesh (point clouds cannot be simulated).
     """
-    from grasp_studio.simulation import run_trial
-    from grasp_studio.simulation.trial import object_placement
+    from grasp_studio.simulation import object_placement, run_trial
 
     if obj.mesh is None:
         raise StudioError(f"{obj.name} is a point cloud: the simulator needs a mesh")

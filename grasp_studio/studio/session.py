@@ -16,14 +16,16 @@ from typing import Any
 import numpy as np
 
 from grasp_studio.evaluation import iou
-from grasp_studio.objects.labels import (
+from grasp_studio.objects import (
+    GraspObject,
     check_labels_fit,
+    check_name,
+    default_label_path,
     export_dataset_layout,
     geometry_fingerprint,
     load_labels,
     save_labels,
 )
-from grasp_studio.objects.records import GraspObject, check_name, default_label_path
 from grasp_studio.studio import StudioError
 from grasp_studio.studio.label_state import (
     LabelState,
@@ -65,7 +67,7 @@ def perturb_points(
         raise StudioError(f"density must be in (0, 1], got {density}")
     if not noise_voxels >= 0.0:
         raise StudioError(f"noise must be ≥ 0 voxels, got {noise_voxels}")
-    from grasp_studio.simulation.perception import degrade_points_indexed
+    from grasp_studio.simulation import degrade_points_indexed
 
     return degrade_points_indexed(
         np.asarray(points, dtype=np.float64),

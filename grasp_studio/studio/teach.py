@@ -1,14 +1,5 @@
-"""Teach: fine-tune the network on the label sets saved so far, in the background.
-
-:class:`TeachJob` runs :func:`grasp_studio.finetune.run_finetune` on a thread of its own (the
-prediction workers stay free) with a cancel flag; :class:`Teacher` is the Teach panel of one
-tab: the Teach button, a progress bar, Cancel, what it learnt from, and "Accept prediction as
-labels" (the network's graspable points become the labels to correct, one undoable step).
-
-A taught network is written to the studio's networks folder and added to every tab's Network
-choice as ``<parent>-taught-<k> · IoU <before>→<after>``; the tab that taught it switches to it.
-Networks taught earlier (here or by ``grasp-studio finetune``) are listed when a tab opens.
-"""
+"""Teach: fine-tune the network on the saved label sets in the background (:class:`TeachJob`),
+and the Teach panel of one tab (:class:`Teacher`); see docs/studio.md."""
 
 from __future__ import annotations
 
@@ -30,6 +21,7 @@ from grasp_studio.finetune import (
     user_networks_dir,
 )
 from grasp_studio.label_sets import find_label_sets
+from grasp_studio.resources import checkpoints_dir, default_data_path
 from grasp_studio.studio import StudioError
 from grasp_studio.studio.label_state import writable_folder
 from grasp_studio.studio.panels import guarded
@@ -194,14 +186,9 @@ def saved_label_files(studio: Studio) -> list[Path]:
 
 
 def replay_data_path() -> Path | None:
-    """The paper's dataset beside the project, if it is there (see the README, Data)."""
-    from grasp_studio.commands import DEFAULT_DATA
-
-    checkout = Path(__file__).resolve().parents[2]  # commands no longer has PROJECT_ROOT
-    for path in (DEFAULT_DATA, checkout / DEFAULT_DATA):
-        if path.exists():
-            return path.resolve()
-    return None
+    """The paper's dataset where ``grasp-studio data download`` puts it, if it is there."""
+    path = default_data_path()
+    return path.resolve() if path.exists() else None
 
 
 def prediction_labels(session: Any) -> np.ndarray:
@@ -284,15 +271,13 @@ class Teacher:
         parent = studio.registry.checkpoints.get(session.network)
         if parent is None or not parent.is_file():
             raise StudioError(f"{session.network}: no checkpoint to teach")
-        from grasp_studio.commands import CHECKPOINT_DIR
-
         job = TeachJob(
             labels,
             checkpoint=parent,
             out=networks_dir(studio),
             replay_data=replay_data_path(),
             config=self.config,
-            protected=(CHECKPOINT_DIR,),
+            protected=(checkpoints_dir(),),
             on_progress=self._progress,
             on_done=self._done,
             on_error=self._failed,
