@@ -84,9 +84,9 @@ def _violation(module: str, target: str) -> str | None:
     if target not in MODULES:
         return None  # another third-party or standard-library module
     home = _home(module)
-    if target == "grasp_studio.commands" or target.startswith("grasp_studio.commands."):
-        if not (home == "grasp_studio.commands" or module in ENTRY_POINTS):
-            return "the command line (grasp_studio.commands) is imported only by itself and cli"
+    into_commands = target == "grasp_studio.commands" or target.startswith("grasp_studio.commands.")
+    if into_commands and not (home == "grasp_studio.commands" or module in ENTRY_POINTS):
+        return "the command line (grasp_studio.commands) is imported only by itself and cli"
     if target in PACKAGES:
         return None
     target_home = _home(target)

@@ -16,6 +16,7 @@ from grasp_studio.resources import (
     DATA_ENVIRONMENT_VARIABLE,
     DATASET_SHA256,
     DATASET_URL,
+    DEFAULT_DATA,
     default_data_path,
 )
 
@@ -26,9 +27,7 @@ _WHERE = f"${DATA_ENVIRONMENT_VARIABLE}, else ~/.cache/grasp_studio/dataset.zip"
 class Download:
     """Download the paper's dataset.zip, check its SHA-256 and put it in place atomically."""
 
-    out: Annotated[Path, tyro.conf.arg(help_behavior_hint=f"(default: {_WHERE})")] = (
-        default_data_path()
-    )
+    out: Annotated[Path, tyro.conf.arg(help_behavior_hint=f"(default: {_WHERE})")] = DEFAULT_DATA
     """Where to write it (the default is where the other commands read it)."""
     url: str = DATASET_URL
     """Where to download it from (the paper's repository at a fixed commit)."""
@@ -56,10 +55,10 @@ def _download(command: Download) -> None:
     if command.out.is_dir():
         raise GraspStudioError(f"--out {command.out}: is a folder; give a file name")
     expected = command.sha256.strip().lower()
-    if command.out.is_file() and not command.force and expected:
-        if file_sha256(command.out) == expected:
-            print(f"{command.out}: already there (SHA-256 matches)")
-            return
+    present = command.out.is_file() and not command.force and expected
+    if present and file_sha256(command.out) == expected:
+        print(f"{command.out}: already there (SHA-256 matches)")
+        return
     bar = tqdm(desc="dataset.zip", unit="B", unit_scale=True, unit_divisor=1024, file=sys.stderr)
 
     def progress(done: int, total: int | None) -> None:
