@@ -83,7 +83,7 @@ class EvaluationResult:
     object_mean_iou: float
     pooled_iou: float
 
-    def to_json(self) -> dict[str, object]:
+    def to_dict(self) -> dict[str, object]:
         """The ``eval --json`` object."""
         return {
             "mean_iou": self.mean_iou,

@@ -186,7 +186,7 @@ class FinetuneResult:
     replay_note: str = ""
     losses: list[float] = field(default_factory=list)
 
-    def to_json(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
         """The ``finetune --json`` object."""
         return {
             "iou_before": self.iou_before,

@@ -33,16 +33,19 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+# The offline viser client lives with the tests (it uses viser's private classes).
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 import numpy as np
 
 from grasp_studio.studio.selection import CameraView, StrokeSelector
 from grasp_studio.studio.server import Studio, StudioConfig
-from grasp_studio.studio.testing import (
+from grasp_studio.studio.view import ClientView
+from tests.studio_client import (
     launch_headless_chromium,
     offline_client,
     remove_offline_client,
 )
-from grasp_studio.studio.view import ClientView
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -19,16 +19,20 @@ import dataclasses
 import json
 import shutil
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
+
+# The offline viser client lives with the tests (it uses viser's private classes).
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
 from grasp_studio.studio.selection import CameraView, StrokeSelector
 from grasp_studio.studio.server import Studio, StudioConfig
-from grasp_studio.studio.testing import offline_client, remove_offline_client
 from grasp_studio.studio.view import ClientView
+from tests.studio_client import offline_client, remove_offline_client
 
 REPO = Path(__file__).resolve().parents[1]
 OFFLINE_ID = 10_000  # far above the ids viser gives real browser tabs

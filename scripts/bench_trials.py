@@ -143,7 +143,7 @@ def main() -> None:
         )
         print(file=sys.stderr)
         summary = {
-            **batch.to_json(),
+            **batch.to_dict(),
             "workers": args.workers,
             "config": {
                 "perception": args.perception,
@@ -153,7 +153,7 @@ def main() -> None:
                 "checkpoint": str(args.checkpoint),
             },
         }
-        lines = [r.to_json_line() for r in batch.results]
+        lines = [r.to_json() for r in batch.results]
         print(batch.table(), file=sys.stderr)
     print(json.dumps(summary, indent=1))
     if args.out:

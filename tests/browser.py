@@ -21,8 +21,8 @@ import pytest
 
 from grasp_studio.studio.selection import CameraView, StrokeSelector
 from grasp_studio.studio.server import Studio
-from grasp_studio.studio.testing import launch_headless_chromium
 from grasp_studio.studio.view import ClientView
+from tests.studio_client import launch_headless_chromium
 
 # Generous: on a shared 2-core machine SwiftShader can draw below one frame a second.
 PAGE_TIMEOUT_S = 240

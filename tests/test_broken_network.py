@@ -67,10 +67,10 @@ def test_a_trial_has_a_failure_mode_for_a_broken_network(nan_checkpoint: Path) -
 
 
 def test_the_studio_reports_a_broken_network(nan_checkpoint: Path, tmp_path: Path) -> None:
-    from grasp_studio.studio.networks import NetworkRegistry
+    from grasp_studio.studio.network_registry import NetworkRegistry
     from grasp_studio.studio.server import Studio, StudioConfig
-    from grasp_studio.studio.testing import offline_client
     from grasp_studio.studio.view import ClientView
+    from tests.studio_client import offline_client
 
     config = StudioConfig(
         objects_dir=tmp_path / "objects",

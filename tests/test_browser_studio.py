@@ -24,7 +24,7 @@ from grasp_studio.networks import build_network
 from grasp_studio.simulation import FAILURE_MODES
 from grasp_studio.studio.colors import NOT_GRASPABLE_COLOR
 from grasp_studio.studio.drawing import camera_pose
-from grasp_studio.studio.networks import NetworkRegistry
+from grasp_studio.studio.network_registry import NetworkRegistry
 from grasp_studio.studio.server import Studio, StudioConfig
 from grasp_studio.studio.view import ClientView
 from tests.browser import (

@@ -19,7 +19,7 @@ from grasp_studio.checkpoints import CheckpointInfo, save_checkpoint
 from grasp_studio.finetune import FinetuneConfig
 from grasp_studio.networks import build_network
 from grasp_studio.objects import generate_object, load_labels, save_object
-from grasp_studio.studio.networks import NetworkRegistry
+from grasp_studio.studio.network_registry import NetworkRegistry
 from grasp_studio.studio.server import Studio, StudioConfig
 from tests.browser import (
     PAGE_TIMEOUT_S,

@@ -115,7 +115,7 @@ def test_a_dropped_path_is_recorded_with_its_reason_and_the_next_one_is_chosen(
     summary = plan.summary()
     assert [d["reason"] for d in summary["dropped"]] == ["fingers_hit_voxels"] * 3
     assert summary["reasons"]["fingers_hit_voxels"] == 3
-    again = GraspPlan.from_json(plan.to_json())
+    again = GraspPlan.from_dict(plan.to_dict())
     assert np.array_equal(again.dropped, plan.dropped)
 
 
@@ -144,6 +144,6 @@ def test_a_plan_without_a_clear_path_names_the_drops(
 
 
 def test_plans_written_before_the_check_still_load(box_points: np.ndarray) -> None:
-    data = plan_grasp(box_points, box_points, table_z=0.0).to_json()
+    data = plan_grasp(box_points, box_points, table_z=0.0).to_dict()
     del data["dropped"]
-    assert GraspPlan.from_json(data).dropped.shape == (0, 2)
+    assert GraspPlan.from_dict(data).dropped.shape == (0, 2)

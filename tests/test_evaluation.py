@@ -55,7 +55,7 @@ def test_masked_iou_ignores_predictions_outside_the_object() -> None:
     result = evaluate_probabilities(probabilities, data)
     assert result.mean_iou == pytest.approx(0.5)
     assert result.masked_mean_iou == pytest.approx(1.0)
-    assert set(result.to_json()) >= {"mean_iou", "per_category", "masked_mean_iou", "n_models"}
+    assert set(result.to_dict()) >= {"mean_iou", "per_category", "masked_mean_iou", "n_models"}
 
 
 def test_object_mean_and_pooled_iou_weigh_objects_differently() -> None:
@@ -72,7 +72,7 @@ def test_object_mean_and_pooled_iou_weigh_objects_differently() -> None:
     assert result.mean_iou == pytest.approx(0.625)  # categories a: 1, b: 1/4
     assert result.object_mean_iou == pytest.approx(0.5)  # (1 + 0 + 1/2) / 3
     assert result.pooled_iou == pytest.approx(33 / 35)  # intersections 32 + 1, unions 32 + 1 + 2
-    assert result.to_json()["pooled_iou"] == result.pooled_iou
+    assert result.to_dict()["pooled_iou"] == result.pooled_iou
 
 
 class _EchoPredictor:

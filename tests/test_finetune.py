@@ -110,7 +110,7 @@ def test_parent_unchanged_and_named_in_the_new_checkpoint(taught: tuple) -> None
         str(p) for p, _ in find_label_sets(labels)
     )
     assert info.metrics["finetune_iou_after"] == result.iou_after
-    assert set(result.to_json()) >= {
+    assert set(result.to_dict()) >= {
         "iou_before",
         "iou_after",
         "n_objects",

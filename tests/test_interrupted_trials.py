@@ -63,9 +63,9 @@ def test_a_stopped_batch_keeps_what_finished_and_resumes_to_the_same_results() -
         objects, RESUNET_CHECKPOINT, QUICK, batch, progress=stop_after_one, stop=stop
     )
     assert stopped.interrupted and stopped.n_trials == 1 and stopped.n_planned == 2
-    assert stopped.to_json()["interrupted"] and stopped.to_json()["n_planned"] == 2
+    assert stopped.to_dict()["interrupted"] and stopped.to_dict()["n_planned"] == 2
     # Resumed from the trials log's records, as the command does.
-    records = [json.loads(r.to_json_line()) for r in stopped.results]
+    records = [json.loads(r.to_json()) for r in stopped.results]
     completed = {n: result_from_record(r) for n, r in enumerate(records)}
     rerun = []
     resumed = run_trials(
@@ -74,7 +74,7 @@ def test_a_stopped_batch_keeps_what_finished_and_resumes_to_the_same_results() -
     assert len(rerun) == 1 and not resumed.interrupted
     assert _outcomes(resumed.results) == _outcomes(whole.results)
     keys = ("success_rate", "per_category", "failure_modes", "best_guess", "n_trials")
-    assert {k: resumed.to_json()[k] for k in keys} == {k: whole.to_json()[k] for k in keys}
+    assert {k: resumed.to_dict()[k] for k in keys} == {k: whole.to_dict()[k] for k in keys}
 
 
 def test_the_log_refuses_an_earlier_run_without_resume_and_other_settings(tmp_path: Path) -> None:

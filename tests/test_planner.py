@@ -460,7 +460,7 @@ def _assert_same_plan(a: GraspPlan, b: GraspPlan) -> None:
 def test_json_and_npz_round_trip(mug, tmp_path) -> None:
     points, handle = mug
     plan = plan_grasp(points[::4], points[::4][handle[::4]], table_z=0.0)
-    _assert_same_plan(plan, GraspPlan.from_json(json.loads(json.dumps(plan.to_json()))))
+    _assert_same_plan(plan, GraspPlan.from_dict(json.loads(json.dumps(plan.to_dict()))))
     path = tmp_path / "plan.npz"
     previous = os.umask(0o022)
     try:
@@ -481,4 +481,4 @@ def test_reading_a_broken_plan_file_is_one_line_error(tmp_path) -> None:
     with pytest.raises(GraspStudioError):
         GraspPlan.from_npz(tmp_path / "missing.npz")
     with pytest.raises(GraspStudioError):
-        GraspPlan.from_json({"method": "paper"})
+        GraspPlan.from_dict({"method": "paper"})

@@ -208,7 +208,7 @@ def test_an_unsure_network_still_gets_a_best_guess_grasp() -> None:
     box = box_object(0.04)
     unsure = run_trial(box, ConstantPredictor(0.2), seed=0, config=CENTRED)
     assert unsure.best_guess and unsure.failure_mode != "no_graspable_part"
-    assert unsure.to_json()["best_guess"] is True
+    assert unsure.to_dict()["best_guess"] is True
     strict = dataclasses.replace(LEARNED, best_guess_fraction=0.0)
     refused = run_trial(box, ConstantPredictor(0.2), seed=0, config=strict)
     assert refused.failure_mode == "no_graspable_part" and not refused.best_guess
@@ -317,7 +317,7 @@ def test_ray_and_local_backends_agree(tmp_path: Path) -> None:
         assert (a.grasp is None) == (b.grasp is None)
         if a.grasp is not None:
             np.testing.assert_allclose(a.grasp.position, b.grasp.position)
-    assert local.to_json()["n_trials"] == 2
+    assert local.to_dict()["n_trials"] == 2
 
 
 # --- caches and files ---------------------------------------------------------------------
@@ -473,5 +473,5 @@ def test_a_shape_without_a_learned_part_is_grasped_by_the_fallback(shape: GraspO
     result = run_trial(shape, ConstantPredictor(0.0), seed=0, config=CENTRED)
     assert result.success, (result.failure_mode, result.message)
     assert result.graspable_source == "fallback"
-    assert result.to_json()["graspable_source"] == "fallback"
+    assert result.to_dict()["graspable_source"] == "fallback"
     assert result.pipeline.learned_error.reason == "no_graspable"

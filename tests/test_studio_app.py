@@ -22,11 +22,11 @@ from grasp_studio.objects import GraspObject, generate_object
 from grasp_studio.planner import GRIPPER_HITS_TABLE, START_BELOW_TABLE
 from grasp_studio.simulation import FAILURE_MODES, Replay
 from grasp_studio.studio import plan_view, playback
-from grasp_studio.studio.networks import NetworkRegistry
+from grasp_studio.studio.network_registry import NetworkRegistry
 from grasp_studio.studio.selection import project_points
 from grasp_studio.studio.server import Studio, StudioConfig
-from grasp_studio.studio.testing import front_camera, offline_client
 from grasp_studio.studio.view import ClientView
+from tests.studio_client import front_camera, offline_client
 
 REPO = Path(__file__).resolve().parents[1]
 

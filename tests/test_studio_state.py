@@ -18,7 +18,7 @@ from grasp_studio.studio.colors import histogram_image, score_range
 from grasp_studio.studio.drawing import fan_length, fan_lines, gripper_parts
 from grasp_studio.studio.jobs import compute_pipeline, grasp_in_placement
 from grasp_studio.studio.label_state import LabelState
-from grasp_studio.studio.networks import CachingPredictor, NetworkRegistry
+from grasp_studio.studio.network_registry import CachingPredictor, NetworkRegistry
 from grasp_studio.studio.replay_cursor import ReplayCursor
 from grasp_studio.studio.runner import LatestOnlyRunner
 from grasp_studio.studio.selection import (

@@ -18,11 +18,11 @@ from grasp_studio.networks import build_network
 from grasp_studio.objects import generate_object, load_labels, save_object
 from grasp_studio.studio import StudioError
 from grasp_studio.studio.folder import MANIFEST
-from grasp_studio.studio.networks import NetworkRegistry
+from grasp_studio.studio.network_registry import NetworkRegistry
 from grasp_studio.studio.server import Studio, StudioConfig
 from grasp_studio.studio.teach import prediction_labels
-from grasp_studio.studio.testing import offline_client
 from grasp_studio.studio.view import ClientView
+from tests.studio_client import offline_client
 
 # A tiny network and two steps: the wiring, not the learning (tests/test_finetune.py).
 QUICK = FinetuneConfig(steps=2, max_seconds=0.0, batch_size=2, variants=1, threads=1)

@@ -18,8 +18,17 @@ def finetune(
     *,
     labels: Path,
     checkpoint: Path = DEFAULT_CHECKPOINT,
-    out: Path | None = None,
-    eval: Path | None = None,
+    out: Annotated[
+        Path | None,
+        tyro.conf.arg(
+            metavar="PATH",
+            help_behavior_hint="(default: the studio's, ~/.local/share/grasp_studio/networks)",
+        ),
+    ] = None,
+    eval: Annotated[
+        Path | None,
+        tyro.conf.arg(metavar="PATH", help_behavior_hint="(default: part of --labels)"),
+    ] = None,
     data: Path = DEFAULT_DATA,
     json_output: JsonFlag = False,
     config: Annotated[FinetuneConfig, tyro.conf.arg(name="")] = FinetuneConfig(),
@@ -31,10 +40,8 @@ def finetune(
             files alone, as the studio keeps them, count too).
         checkpoint: The network to start from; never written.
         out: Folder for the new checkpoint (named <parent>-taught-<k>.safetensors), or its
-            .safetensors path (default: the studio's networks folder,
-            ~/.local/share/grasp_studio/networks). Never the shipped checkpoints folder.
-        eval: Label sets (or dataset-layout data) to measure the IoU on (default: hold back
-            part of --labels).
+            .safetensors path; never the shipped checkpoints folder.
+        eval: Label sets (or dataset-layout data) to measure the IoU on.
         data: The network's training data, replayed (its train split only) so the categories
             it knew are kept; skipped if missing or not what the network learnt from.
         json_output: Print one JSON object instead of text.
@@ -66,7 +73,7 @@ def finetune(
         progress=progress,
     )
     if json_output:
-        print(json.dumps(result.to_json()))
+        print(json.dumps(result.to_dict()))
         return
     print(
         f"learnt from {result.n_objects} label sets in {result.steps} steps "

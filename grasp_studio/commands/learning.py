@@ -136,7 +136,7 @@ def eval_(
     result = evaluate(predictor, dataset, threshold=threshold)
     seconds = time.perf_counter() - tick
     if json_output:
-        print(json.dumps(result.to_json()))
+        print(json.dumps(result.to_dict()))
         return
     augmented = ", test-time augmentation" if tta else ""
     print(

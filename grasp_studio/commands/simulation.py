@@ -80,7 +80,7 @@ def trials(config: Annotated[TrialsConfig, Group]) -> None:
 
     def keep(result: TrialResult) -> None:
         if log is not None:
-            log.write(result.to_json())
+            log.write(result.to_dict())
         if output.out is not None and config.replays:
             result.replay.save(output.out / "replays" / f"{result.object_name}-seed{result.seed}")
 
@@ -101,9 +101,9 @@ def trials(config: Annotated[TrialsConfig, Group]) -> None:
             log.close()
     summary_path = None if output.out is None else output.out / "summary.json"
     if summary_path is not None:
-        atomic_write_text(summary_path, json.dumps(summary.to_json(), indent=1))
+        atomic_write_text(summary_path, json.dumps(summary.to_dict(), indent=1))
     if output.json_output:
-        print(json.dumps(summary.to_json()))
+        print(json.dumps(summary.to_dict()))
     else:
         print(summary.table())
         timings = summary.median_timings()

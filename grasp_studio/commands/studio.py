@@ -6,6 +6,9 @@ import ipaddress
 import sys
 import time
 from pathlib import Path
+from typing import Annotated
+
+import tyro
 
 from grasp_studio.resources import CHECKPOINT_DIR, SAMPLE_OBJECTS
 
@@ -23,9 +26,17 @@ def is_loopback(host: str) -> bool:
 def app(
     *,
     objects: Path = SAMPLE_OBJECTS,
-    checkpoint: Path | None = None,
+    checkpoint: Annotated[
+        Path | None,
+        tyro.conf.arg(metavar="PATH", help_behavior_hint="(default: CHECKPOINTS/resunet)"),
+    ] = None,
     checkpoints: Path = CHECKPOINT_DIR,
-    labels_dir: Path | None = None,
+    labels_dir: Annotated[
+        Path | None,
+        tyro.conf.arg(
+            metavar="PATH", help_behavior_hint="(default: ~/.local/share/grasp_studio/labels)"
+        ),
+    ] = None,
     host: str = "127.0.0.1",
     port: int = 8080,
     points: int = 20_000,
@@ -34,10 +45,9 @@ def app(
 
     Args:
         objects: Folder of objects to offer (meshes, point clouds, label files).
-        checkpoint: Res-U-Net checkpoint to use (default: CHECKPOINTS/resunet.safetensors).
+        checkpoint: Res-U-Net checkpoint to use.
         checkpoints: Folder with resunet / unet / encdec .safetensors (for the network menu).
-        labels_dir: Where labels of read-only objects, autosaves, exports and uploads go
-            (default: ~/.local/share/grasp_studio/labels).
+        labels_dir: Where labels of read-only objects, autosaves, exports and uploads go.
         host: Interface to bind; 127.0.0.1 keeps the studio on this machine. The studio has
             no authentication: on any other interface, whoever reaches the port can read and
             overwrite labels (a warning says so).

@@ -95,7 +95,7 @@ def sweep(config: Annotated[SweepConfig, Group]) -> None:
             previous = [r for r in log.records if (r.get("knob"), r.get("value")) == (knob, value)]
 
             def keep(result: TrialResult, knob: str = knob, value: float = value) -> None:
-                log.write({"knob": knob, "value": value, **result.to_json()})
+                log.write({"knob": knob, "value": value, **result.to_dict()})
 
             summary = run_batch(
                 loaded,
@@ -108,7 +108,7 @@ def sweep(config: Annotated[SweepConfig, Group]) -> None:
                 on_result=keep,
             )
             if summary.n_trials:
-                rows[knob].append({"value": value, **summary.to_json()})
+                rows[knob].append({"value": value, **summary.to_dict()})
             if summary.interrupted:
                 interrupted = True
                 break

@@ -177,7 +177,7 @@ class GraspPlan:
             "reason_names": list(REASONS),
         }
 
-    def to_json(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
         """Everything as a JSON-friendly dict (arrays as nested lists; inf/NaN as null)."""
         data = self._meta()
         for name, array in self._arrays().items():
@@ -185,8 +185,8 @@ class GraspPlan:
         return data
 
     @classmethod
-    def from_json(cls, data: dict[str, Any]) -> GraspPlan:
-        """Inverse of :meth:`to_json`.
+    def from_dict(cls, data: dict[str, Any]) -> GraspPlan:
+        """Inverse of :meth:`to_dict`.
 
         Raises:
             GraspStudioError: ``data`` is not a plan.

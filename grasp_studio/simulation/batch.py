@@ -95,7 +95,7 @@ class TrialsSummary:
         keys = self.results[0].timings if self.results else {}
         return {k: statistics.median(r.timings[k] for r in self.results) for k in keys}
 
-    def to_json(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
         """``success_rate``, ``per_category``, ``failure_modes``, ``n_trials`` (+ timings)."""
         return {
             "success_rate": self.success_rate,
@@ -150,7 +150,7 @@ def light(result: TrialResult) -> TrialResult:
 
 
 def result_from_record(record: Mapping[str, Any]) -> TrialResult:
-    """A light :class:`TrialResult` back from its trials-log line (:meth:`TrialResult.to_json`),
+    """A light :class:`TrialResult` back from its trials-log line (:meth:`TrialResult.to_dict`),
     for the summary of a resumed batch: no replay, no points (their count only).
 
     Raises:

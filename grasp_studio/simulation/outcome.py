@@ -66,7 +66,7 @@ class TrialResult:
     best_guess: bool = False
     graspable_source: str | None = None
 
-    def to_json(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
         """JSON-friendly digest (no arrays but the grasp); one line of the trials log."""
         return {
             "object_name": self.object_name,
@@ -84,6 +84,6 @@ class TrialResult:
             "timings": self.timings,
         }
 
-    def to_json_line(self) -> str:
-        """:meth:`to_json` as one compact line."""
-        return json.dumps(self.to_json(), separators=(",", ":"))
+    def to_json(self) -> str:
+        """:meth:`to_dict` as one compact line of JSON."""
+        return json.dumps(self.to_dict(), separators=(",", ":"))

@@ -5,7 +5,7 @@ Plain classes, no viser (tests drive them directly):
 * :mod:`~grasp_studio.studio.session`: what one tab works on (object, labels, latest result);
 * :mod:`~grasp_studio.studio.label_state`: painted labels with per-stroke undo / redo;
 * :mod:`~grasp_studio.studio.selection`: brush / box selection maths with an occlusion test;
-* :mod:`~grasp_studio.studio.networks`: the networks on offer, loaded lazily and cached;
+* :mod:`~grasp_studio.studio.network_registry`: the networks on offer, loaded lazily and cached;
 * :mod:`~grasp_studio.studio.runner`: background work where only the newest request runs;
 * :mod:`~grasp_studio.studio.jobs`: the pipeline and trial jobs, wired from the stages;
 * :mod:`~grasp_studio.studio.replay_cursor`: the position in a simulator replay;

@@ -20,7 +20,7 @@ from grasp_studio.grasp import Grasp
 from grasp_studio.objects import GraspObject
 from grasp_studio.rotations import yaw_matrix
 from grasp_studio.studio import StudioError
-from grasp_studio.studio.networks import NetworkRegistry
+from grasp_studio.studio.network_registry import NetworkRegistry
 from grasp_studio.studio.session import PipelineRequest, StudioSession
 
 

@@ -19,7 +19,7 @@ from grasp_studio.resources import sample_objects_dir
 from grasp_studio.studio.catalogue import Catalogue, build_catalogue
 from grasp_studio.studio.drawing import camera_pose, draw_object
 from grasp_studio.studio.label_state import user_labels_dir
-from grasp_studio.studio.networks import NetworkRegistry
+from grasp_studio.studio.network_registry import NetworkRegistry
 from grasp_studio.studio.panels import DEFAULT_POINT_SIZE_MM
 from grasp_studio.studio.session import StudioSession
 from grasp_studio.studio.view import ClientView

@@ -33,7 +33,7 @@ from grasp_studio.studio.label_state import (
     user_labels_dir,
     writable_folder,
 )
-from grasp_studio.studio.networks import NETWORKS
+from grasp_studio.studio.network_registry import NETWORKS
 from grasp_studio.studio.replay_cursor import ReplayCursor
 from grasp_studio.voxelize import GRID_RESOLUTION
 

@@ -27,7 +27,7 @@ from grasp_studio.studio.label_state import writable_folder
 from grasp_studio.studio.panels import guarded
 
 if TYPE_CHECKING:
-    from grasp_studio.studio.networks import NetworkRegistry
+    from grasp_studio.studio.network_registry import NetworkRegistry
     from grasp_studio.studio.server import Studio
     from grasp_studio.studio.view import ClientView
 

@@ -70,12 +70,16 @@ class TrainConfig:
     levels: int = 3
     dropout: float = 0.3
     seed: int = 0
-    split_seed: int | None = None
+    split_seed: Annotated[
+        int | None, tyro.conf.arg(metavar="INT", help_behavior_hint="(default: --seed)")
+    ] = None
     yaw_probability: float = 0.5
     shrink: float = 0.2
     ema_decay: float = 0.998
     loss: Loss = "bce+dice"
-    init_from: str = ""
+    init_from: Annotated[
+        str, tyro.conf.arg(help_behavior_hint="(default: random initialisation)")
+    ] = ""
     copies_per_epoch: int = 8
     device: str = "auto"
     precision: str = "auto"
