@@ -35,10 +35,10 @@ from grasp_studio.dataset import GraspDataset, load_dataset
 from grasp_studio.evaluation import evaluate_probabilities
 from grasp_studio.hardware import cpu_description, describe_cpu
 from grasp_studio.networks import GraspNet
+from grasp_studio.resources import DEFAULT_DATA
 from grasp_studio.training import make_loss
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_DATA = ROOT.parent / "shared/data/pc-3d-grasp-ds/pc-3d-grasp-ds-dev.zip"
 
 
 def _median_ms(step: Callable[[], object], repeats: int, *, warmup: int = 1) -> float:
@@ -121,11 +121,7 @@ def main() -> None:
     parser.add_argument(
         "--dense", type=Path, default=ROOT / "checkpoints/dense/resunet.safetensors"
     )
-    parser.add_argument(
-        "--data",
-        type=Path,
-        default=ROOT.parent / "shared/data/pc-3d-grasp-ds/pc-3d-grasp-ds-dev.zip",
-    )
+    parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--latency-grids", type=int, default=20, help="test grids timed")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs per grid")

@@ -4,9 +4,14 @@ from __future__ import annotations
 
 import pytest
 
-from grasp_studio.commands import CHECKPOINT_DIR, DEFAULT_CHECKPOINT, SAMPLE_OBJECTS
 from grasp_studio.dataset import DatasetError, load_dataset
-from grasp_studio.resources import checkpoints_dir, sample_objects_dir
+from grasp_studio.resources import (
+    CHECKPOINT_DIR,
+    DEFAULT_CHECKPOINT,
+    SAMPLE_OBJECTS,
+    checkpoints_dir,
+    sample_objects_dir,
+)
 
 
 def test_the_shipped_checkpoints_are_found() -> None:

@@ -1,14 +1,7 @@
-"""Many trials: in this process, on a local process pool, or as Ray tasks.
-
-Trial ``k`` of object ``i`` gets seed ``seed + i · trials_per_object + k``; every trial builds
-its own world from its seed alone, so the backends and the worker count give the same results
-(workers use one torch thread each). Results come back in trial order whatever the backend.
-
-A batch can be stopped: when its ``stop`` event is set, trials not yet started are cancelled,
-running ones get ``BatchConfig.grace_s`` seconds to finish, the workers are ended (none is left
-behind) and the summary holds what finished, marked ``interrupted``. Trials already done in an
-earlier run (``completed``) are not run again, so a stopped batch can be resumed.
-"""
+"""Many seeded trials: in this process, on a local process pool, or as Ray tasks, with the same
+results whatever the backend (see docs/simulation.md). A stopped batch cancels what has not
+started, gives running trials ``BatchConfig.grace_s`` seconds, ends its workers and returns
+what finished, marked ``interrupted``; ``completed`` trials are not run again (resume)."""
 
 from __future__ import annotations
 
