@@ -145,7 +145,7 @@ NOT_RECORDED = frozenset(
 )
 
 
-def run_settings(command: str, options: object, checkpoint: Path) -> dict[str, Any]:
+def run_settings(command: str, options: object) -> dict[str, Any]:
     """``run.json`` of a batch: its command and every option of ``options`` (a dataclass of
     option groups) that shapes the results, with the checkpoint's SHA-256 for its path."""
     settings: dict[str, Any] = {"command": command}
@@ -161,7 +161,6 @@ def run_settings(command: str, options: object, checkpoint: Path) -> dict[str, A
                 settings[item.name] = str(value) if isinstance(value, Path) else value
 
     add(options)
-    settings.setdefault("checkpoint_sha256", checkpoint_digest(checkpoint))
     return settings
 
 

@@ -74,7 +74,7 @@ def trials(config: Annotated[TrialsConfig, Group]) -> None:
         batch = dataclasses.replace(batch, trials_per_object=1)
     trial_config = config.trial.trial_config(density=config.density, noise=config.noise)
     check_checkpoint(checkpoint)
-    settings = run_settings("trials", config, checkpoint)
+    settings = run_settings("trials", config)
     log = open_log(output.out, settings, resume=output.resume)
     completed = {} if log is None else completed_trials(log.records, loaded, batch)
 

@@ -85,7 +85,7 @@ def sweep(config: Annotated[SweepConfig, Group]) -> None:
 
     rows: dict[str, list[dict[str, object]]] = {"density": [], "noise": []}
     interrupted = False
-    run_json = run_settings("sweep", config, checkpoint)
+    run_json = run_settings("sweep", config)
     with TrialLog(out, run_json, resume=output.resume) as log, stop_on_interrupt() as stop:
         for knob, value in settings:
             trial_config = config.trial.trial_config(
