@@ -16,7 +16,7 @@ from pathlib import Path
 
 import viser
 
-from grasp_studio.studio.server import Studio, StudioConfig
+from grasp_studio.studio import Studio, StudioConfig
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -32,6 +32,8 @@ GENERATED_DEFAULT_PER_CATEGORY = 50
 # The same value as grasp_studio.pipeline.BEST_GUESS_FRACTION (a test holds them equal); the
 # pipeline pulls in torch, which --help must not.
 BEST_GUESS_FRACTION = 0.5
+# An option group inside a command's config: its options flattened in, without a prefix.
+Group = tyro.conf.arg(name="")
 
 
 def _hint(text: str) -> Any:

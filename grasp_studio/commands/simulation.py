@@ -8,9 +8,8 @@ import json
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Annotated
 
-import tyro
-
 from grasp_studio.commands.batch import (
+    Group,
     ObjectSource,
     OutputOptions,
     TrialOptions,
@@ -27,9 +26,6 @@ from grasp_studio.simulation import BatchConfig
 
 if TYPE_CHECKING:
     from grasp_studio.simulation import TrialResult
-
-# Option groups: flattened into one list of options (no prefix).
-Group = tyro.conf.arg(name="")
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 from grasp_studio.commands.batch import (
+    Group,
     ObjectSource,
     OutputOptions,
     TrialOptions,
@@ -19,7 +20,6 @@ from grasp_studio.commands.batch import (
     run_settings,
     stop_on_interrupt,
 )
-from grasp_studio.commands.simulation import Group
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.files import atomic_write, atomic_write_text
 from grasp_studio.simulation import BatchConfig
