@@ -31,7 +31,7 @@ def test_the_trials_options_parse_into_the_trial_settings() -> None:
     assert isinstance(config, TrialsConfig)
     assert config.source == ObjectSource("generated:1")
     assert config.batch.workers == 2 and config.batch.backend == "local"
-    trial = config.trial.trial_config(density=config.density, noise=config.noise)
+    trial = config.trial.trial_config(density=config.points.density, noise=config.points.noise)
     assert trial.planner.method == "paper" and trial.planner.graspable == "geometry"
     assert trial.denoise is None and trial.noise == 0.3 and trial.density == 1.0
     assert trial.physics.collision == "voxels" and trial.perception == "cameras"

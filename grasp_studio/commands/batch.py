@@ -72,6 +72,19 @@ class ObjectSource:
 
 
 @dataclass(frozen=True)
+class PointOptions:
+    """How the perceived points are degraded (the paper's robustness knobs).
+
+    Attributes:
+        density: Fraction of perceived points kept (paper: 1.0 … 0.5).
+        noise: Gaussian noise σ in voxels of the 32³ grid (paper: 0.3, 0.6, 0.9).
+    """
+
+    density: float = 1.0
+    noise: float = 0.0
+
+
+@dataclass(frozen=True)
 class TrialOptions:
     """What shapes each trial besides the object, its seed and how its points are degraded.
 

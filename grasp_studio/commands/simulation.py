@@ -12,6 +12,7 @@ from grasp_studio.commands.batch import (
     Group,
     ObjectSource,
     OutputOptions,
+    PointOptions,
     TrialOptions,
     check_checkpoint,
     completed_trials,
@@ -34,8 +35,7 @@ class TrialsConfig:
 
     Attributes:
         source: The objects.
-        density: Fraction of perceived points kept (paper: 1.0 … 0.5).
-        noise: Gaussian noise σ in voxels of the 32³ grid (paper: 0.3, 0.6, 0.9).
+        points: How the perceived points are degraded.
         n: Run exactly N trials, cycling through the objects (overrides trials-per-object).
         trial: What shapes each trial.
         batch: Seeds, counts and workers.
@@ -44,8 +44,7 @@ class TrialsConfig:
     """
 
     source: Annotated[ObjectSource, Group]
-    density: float = 1.0
-    noise: float = 0.0
+    points: Annotated[PointOptions, Group] = PointOptions()
     n: int = 0
     trial: Annotated[TrialOptions, Group] = TrialOptions()
     batch: Annotated[BatchConfig, Group] = BatchConfig()
@@ -68,7 +67,8 @@ def trials(config: Annotated[TrialsConfig, Group]) -> None:
     if config.n > 0:
         loaded = [loaded[j % len(loaded)] for j in range(config.n)]
         batch = dataclasses.replace(batch, trials_per_object=1)
-    trial_config = config.trial.trial_config(density=config.density, noise=config.noise)
+    points = config.points
+    trial_config = config.trial.trial_config(density=points.density, noise=points.noise)
     check_checkpoint(checkpoint)
     settings = run_settings("trials", config)
     log = open_log(output.out, settings, resume=output.resume)
