@@ -225,6 +225,8 @@ class Split:
     test: np.ndarray
     seed: int
     fractions: tuple[float, float, float] = field(default=(0.7, 0.15, 0.15))
+    # (k, K) when the test part is fold k of a K-fold partition (see :func:`fold_split`).
+    fold: tuple[int, int] | None = None
 
     def indices(self, name: str) -> np.ndarray:
         """Indices of ``train``, ``val``, ``test`` or ``all``."""
@@ -242,6 +244,7 @@ class Split:
             "train": self.train.tolist(),
             "val": self.val.tolist(),
             "test": self.test.tolist(),
+            **({"fold": list(self.fold)} if self.fold is not None else {}),
         }
 
     @classmethod
@@ -253,6 +256,7 @@ class Split:
             test=np.asarray(data["test"], dtype=np.int64),
             seed=int(data["seed"]),
             fractions=tuple(data["fractions"]),  # type: ignore[arg-type]
+            fold=(int(data["fold"][0]), int(data["fold"][1])) if "fold" in data else None,
         )
 
 
@@ -289,6 +293,68 @@ def split_by_model(
         test=np.sort(np.asarray(parts["test"], dtype=np.int64)),
         seed=seed,
         fractions=fractions,
+    )
+
+
+def fold_assignment(
+    categories: tuple[str, ...] | list[str], *, folds: int, seed: int
+) -> np.ndarray:
+    """Fold of every model: stratified (each category dealt round-robin over the folds after a
+    seeded shuffle), so fold sizes per category differ by at most one, and deterministic."""
+    if folds < 2:
+        raise ValueError(f"cross-validation needs at least 2 folds, got {folds}")
+    rng = np.random.default_rng(seed)
+    names = np.asarray(categories)
+    assignment = np.empty(len(names), dtype=np.int64)
+    for category in sorted(set(categories)):
+        members = np.flatnonzero(names == category)
+        rng.shuffle(members)
+        if len(members) < folds:
+            raise ValueError(
+                f"category {category!r} has {len(members)} models, fewer than {folds} folds"
+            )
+        # Rotating the first fold per category keeps the folds' totals within one model.
+        start = int(rng.integers(folds))
+        assignment[members] = (np.arange(len(members)) + start) % folds
+    return assignment
+
+
+def fold_split(
+    categories: tuple[str, ...] | list[str],
+    *,
+    fold: int,
+    folds: int = 5,
+    seed: int = 0,
+    val_fraction: float = 0.15,
+) -> Split:
+    """Split whose test part is fold ``fold`` of a stratified ``folds``-fold partition.
+
+    The validation part (early stopping and the learning-rate schedule) is drawn, per
+    category and seeded by ``seed`` and ``fold``, from the other folds; the rest is trained on.
+    Over ``fold = 0 … folds-1`` every model is tested exactly once.
+    """
+    if not 0 <= fold < folds:
+        raise ValueError(f"fold must be in [0, {folds}), got {fold}")
+    assignment = fold_assignment(categories, folds=folds, seed=seed)
+    rng = np.random.default_rng([seed, fold])
+    names = np.asarray(categories)
+    train: list[int] = []
+    val: list[int] = []
+    for category in sorted(set(categories)):
+        members = np.flatnonzero(names == category)
+        rest = members[assignment[members] != fold]
+        rng.shuffle(rest)
+        n_val = max(1, round(val_fraction * len(members)))
+        val.extend(rest[:n_val].tolist())
+        train.extend(rest[n_val:].tolist())
+    test_fraction = 1.0 / folds
+    return Split(
+        train=np.sort(np.asarray(train, dtype=np.int64)),
+        val=np.sort(np.asarray(val, dtype=np.int64)),
+        test=np.flatnonzero(assignment == fold).astype(np.int64),
+        seed=seed,
+        fractions=(1.0 - val_fraction - test_fraction, val_fraction, test_fraction),
+        fold=(fold, folds),
     )
 
 

@@ -27,10 +27,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from scipy import stats
 
 from grasp_studio.dataset import GraspDataset, load_dataset
 from grasp_studio.training import TrainConfig
+from grasp_studio.training.cross_validation import paired_difference, t_interval
 
 NETWORKS = ("resunet", "unet", "encdec")
 SEEDS = (0, 1, 2)
@@ -80,25 +80,6 @@ def score(stem: Path, dataset: GraspDataset) -> dict[str, float]:
     }
 
 
-def interval(values: np.ndarray) -> tuple[float, float]:
-    """95 % t-interval of the mean (NaN for fewer than two values)."""
-    if len(values) < 2:
-        return float("nan"), float("nan")
-    half = stats.t.ppf(0.975, len(values) - 1) * values.std(ddof=1) / np.sqrt(len(values))
-    return float(values.mean() - half), float(values.mean() + half)
-
-
-def paired(first: dict[int, float], second: dict[int, float]) -> tuple[float, float, float, int]:
-    """Mean of ``first − second`` over the seeds both have, its paired 95 % t-interval, and the
-    number of pairs (NaN bounds for fewer than two)."""
-    common = sorted(set(first) & set(second))
-    differences = np.array([first[seed] - second[seed] for seed in common])
-    if len(differences) == 0:
-        return float("nan"), float("nan"), float("nan"), 0
-    low, high = interval(differences)
-    return float(differences.mean()), low, high, len(differences)
-
-
 def summary(runs: Path, data: Path, *, epochs: int, as_json: bool) -> None:
     """Score the finished runs and print the spread and the pairwise differences."""
     dataset = load_dataset(data)
@@ -117,7 +98,8 @@ def summary(runs: Path, data: Path, *, epochs: int, as_json: bool) -> None:
         print(f"{split} IoU (category mean, %), runs of {epochs} epochs")
         for network, by_seed in scores.items():
             values = 100 * np.array([result[split] for result in by_seed.values()])
-            low, high = interval(values)
+            spread_interval = t_interval(values)
+            low, high = spread_interval.low, spread_interval.high
             spread = values.std(ddof=1) if len(values) > 1 else float("nan")
             seeds = " ".join(f"s{seed} {100 * by_seed[seed][split]:.1f}" for seed in by_seed)
             print(
@@ -125,13 +107,13 @@ def summary(runs: Path, data: Path, *, epochs: int, as_json: bool) -> None:
                 f"95% [{low:.1f}, {high:.1f}]  ({seeds})"
             )
         for first, second in itertools.combinations(scores, 2):
-            difference, low, high, pairs = paired(
+            difference = paired_difference(
                 {seed: 100 * result[split] for seed, result in scores[first].items()},
                 {seed: 100 * result[split] for seed, result in scores[second].items()},
             )
             print(
-                f"  {first} − {second}: {difference:+.1f} points over {pairs} shared splits, "
-                f"paired 95% [{low:+.1f}, {high:+.1f}]"
+                f"  {first} − {second}: {difference.mean:+.1f} points over {difference.n} "
+                f"shared splits, paired 95% [{difference.low:+.1f}, {difference.high:+.1f}]"
             )
 
 

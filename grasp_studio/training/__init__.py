@@ -11,6 +11,7 @@ from grasp_studio.training.trainer import (
     TrainingStateError,
     epoch_samples,
     record_split_scores,
+    run_split,
 )
 
 __all__ = [
@@ -25,6 +26,7 @@ __all__ = [
     "make_loss",
     "output_paths",
     "record_split_scores",
+    "run_split",
     "soft_dice_loss",
     "warmed_up_average",
 ]

@@ -39,6 +39,11 @@ class TrainConfig:
         split_seed: Seeds the train/val/test split instead of ``seed`` (None: ``seed``). With
             it a recipe can be rerun on the same split with other weights and augmentation,
             to measure how much a rerun alone moves the IoU.
+        folds: K-fold cross-validation (0: the 70/15/15 split): the test part is fold
+            ``fold`` of a stratified ``folds``-fold partition fixed by ``split_seed`` (None: 0,
+            so that ``seed`` varies the weights, never the folds); validation is drawn from
+            the other folds (see :func:`grasp_studio.dataset.fold_split`).
+        fold: Which fold is the test part, in ``[0, folds)``.
         yaw_probability: Chance of an arbitrary-yaw augmentation per sample.
         shrink: With the yaw, the shorter axes are scaled by factors from ``[1 - shrink, 1]``.
         ema_decay: Per-step decay of the weight average that is validated and saved, after a
@@ -71,6 +76,8 @@ class TrainConfig:
     dropout: float = 0.3
     seed: int = 0
     split_seed: int | None = None
+    folds: int = 0
+    fold: int = 0
     yaw_probability: float = 0.5
     shrink: float = 0.2
     ema_decay: float = 0.998
@@ -102,6 +109,8 @@ class TrainConfig:
             ("levels", 1 <= self.levels <= MAX_LEVELS, f"in [1, {MAX_LEVELS}]"),
             ("dropout", 0 <= self.dropout < 1, "in [0, 1)"),
             ("split_seed", self.split_seed is None or self.split_seed >= 0, "None or >= 0"),
+            ("folds", self.folds == 0 or self.folds >= 2, "0 or at least 2"),
+            ("fold", self.folds == 0 or 0 <= self.fold < self.folds, "in [0, folds)"),
             ("yaw_probability", 0 <= self.yaw_probability <= 1, "in [0, 1]"),
             ("shrink", 0 <= self.shrink < 1, "in [0, 1)"),
             ("ema_decay", 0 <= self.ema_decay < 1, "in [0, 1)"),

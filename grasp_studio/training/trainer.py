@@ -43,7 +43,7 @@ from grasp_studio.checkpoints import (
     load_checkpoint,
     save_checkpoint,
 )
-from grasp_studio.dataset import GraspDataset, Split, augment, split_by_model
+from grasp_studio.dataset import GraspDataset, Split, augment, fold_split, split_by_model
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.evaluation import iou_per_object, mean_over_categories
 from grasp_studio.files import atomic_write
@@ -135,6 +135,15 @@ def epoch_samples(
     return models, elements
 
 
+def run_split(categories: tuple[str, ...] | list[str], config: TrainConfig) -> Split:
+    """The train/val/test split a run with ``config`` trains and scores on."""
+    if config.folds > 0:
+        fold_seed = 0 if config.split_seed is None else config.split_seed
+        return fold_split(categories, fold=config.fold, folds=config.folds, seed=fold_seed)
+    split_seed = config.seed if config.split_seed is None else config.split_seed
+    return split_by_model(categories, seed=split_seed)
+
+
 class Trainer:
     """Runs the paper's training recipe on a dataset; resumable and interruptible."""
 
@@ -150,8 +159,7 @@ class Trainer:
         self.data = data
         self.config = config
         self.paths = output_paths(out)
-        split_seed = config.seed if config.split_seed is None else config.split_seed
-        self.split = split or split_by_model(data.categories, seed=split_seed)
+        self.split = split or run_split(data.categories, config)
         self.progress = progress
         if config.threads > 0:
             torch.set_num_threads(config.threads)
