@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, Protocol
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -20,9 +20,9 @@ from grasp_studio.checkpoints import CheckpointInfo, load_checkpoint
 from grasp_studio.dataset import DIHEDRAL_ELEMENTS, dihedral_transform, inverse_dihedral_transform
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.networks import GraspNet
+from grasp_studio.networks.names import Precision
 from grasp_studio.voxelize import GRID_RESOLUTION
 
-Precision = Literal["auto", "fp32", "bf16"]
 DEFAULT_THRESHOLD = 0.5
 # The networks were trained on the dataset's grids: another size either breaks the skip
 # connections or runs the network on input it never saw.
@@ -30,6 +30,15 @@ GRID_SHAPE = (GRID_RESOLUTION,) * 3
 # Grids per forward pass under test-time augmentation: the training batch size, which bounds
 # the memory of an evaluation batch's 8 x 16 views.
 TTA_PASS_GRIDS = 16
+
+
+def _warm_up_grid() -> np.ndarray:
+    """A hollow box's shell in the middle of the grid: an object's number of occupied voxels."""
+    grid = np.zeros(GRID_SHAPE, dtype=np.float32)
+    low, high = GRID_RESOLUTION // 4, 3 * GRID_RESOLUTION // 4
+    grid[low:high, low:high, low:high] = 1.0
+    grid[low + 1 : high - 1, low + 1 : high - 1, low + 1 : high - 1] = 0.0
+    return grid
 
 
 class NonFiniteOutputError(GraspStudioError):
@@ -118,7 +127,7 @@ class Predictor:
         torch_device = resolve_device(device)
         model, info = load_checkpoint(path, device=torch_device)
         model = to_channels_last_3d(model)
-        return cls(
+        predictor = cls(
             model=model,
             info=info,
             device=torch_device,
@@ -126,6 +135,14 @@ class Predictor:
             bf16=not model.sparse and use_bf16(torch_device, precision),
             test_time_augmentation=test_time_augmentation,
         )
+        predictor.warm_up()
+        return predictor
+
+    def warm_up(self) -> None:
+        """One forward pass on a made-up object, so that the first real prediction is as fast
+        as any later one: torch's thread pool and kernels start, and the sparse networks fold
+        their batch norms into the weights (kept until the weights change)."""
+        self._network_probabilities(_warm_up_grid()[None])
 
     @property
     def architecture(self) -> str:

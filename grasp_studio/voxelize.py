@@ -13,12 +13,14 @@ Grid convention: index ``(i, j, k)`` is ``(x, y, z)``; voxel ``(i, j, k)`` cover
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
-from scipy import ndimage
 
 from grasp_studio.errors import GraspStudioError
+
+if TYPE_CHECKING:
+    import trimesh
 
 GRID_RESOLUTION = 32
 # Points per object in the grids the networks learned from: the dataset's grids come from
@@ -214,6 +216,8 @@ def sample_mesh_surface(
     if n_points is None:
         voxel = float(mesh.extents.max()) / resolution
         n_points = int(np.clip(points_per_voxel * mesh.area / (voxel * voxel), 1000, 400_000))
+    import trimesh
+
     points, face_index = trimesh.sample.sample_surface(mesh, int(n_points), seed=seed)
     return np.asarray(points, dtype=np.float64), np.asarray(face_index, dtype=np.int64)
 
@@ -261,5 +265,7 @@ def spread_to_occupied(values: np.ndarray, source: np.ndarray, target: np.ndarra
         (R, R, R) float32, zero outside ``target``.
     """
     known = np.where(source, values, 0.0).astype(np.float32)
+    from scipy import ndimage
+
     spread = np.where(source, known, ndimage.maximum_filter(known, size=3, mode="constant"))
     return np.where(target, spread, 0.0).astype(np.float32)

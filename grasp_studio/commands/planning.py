@@ -174,7 +174,8 @@ def bench(
     threads: int = 0,
     json_output: JsonFlag = False,
 ) -> None:
-    """Time the chain (voxelize, predict, plan, total) per network; medians after a warm-up.
+    """Time the chain (cleaning, voxelize, predict, plan, total) per network; medians after
+    a warm-up.
 
     Runs every sample object (one per known category) ``repeats`` times for each network whose
     checkpoint exists, and prints the medians beside the paper's figures (measured on other

@@ -7,90 +7,66 @@ Each maps a (B, 1, 32, 32, 32) occupancy grid to (B, 1, 32, 32, 32) graspable lo
 
 from __future__ import annotations
 
-from typing import Literal
+import importlib
+from typing import TYPE_CHECKING, Any
 
-from torch import nn
-
-from grasp_studio.errors import GraspStudioError
-from grasp_studio.networks.base import (
+from grasp_studio.networks.names import (
+    ARCHITECTURE_NAMES,
+    ARCHITECTURES,
     DEFAULT_BASE_WIDTH,
     DEFAULT_LEVELS,
+    DENSE_ARCHITECTURES,
     MAX_LEVELS,
-    PRIOR_LOGIT,
-    GraspNet,
-)
-from grasp_studio.networks.dense import (
-    DenseGraspNet,
-    EncoderDecoder,
-    ResUNet,
-    ResUNetPreActivation,
-    UNet,
-)
-from grasp_studio.networks.sparse import (
-    EMPTY_LOGIT,
-    SparseEncoderDecoder,
-    SparseGraspNet,
-    SparseResUNet,
-    SparseUNet,
+    SPARSE_ARCHITECTURES,
+    Architecture,
 )
 
-Architecture = Literal[
-    "sparse-resunet", "sparse-unet", "sparse-encdec", "resunet-pre", "resunet", "unet", "encdec"
-]
-SPARSE_ARCHITECTURES: tuple[Architecture, ...] = ("sparse-resunet", "sparse-unet", "sparse-encdec")
-DENSE_ARCHITECTURES: tuple[Architecture, ...] = ("resunet-pre", "resunet", "unet", "encdec")
-ARCHITECTURES: tuple[Architecture, ...] = SPARSE_ARCHITECTURES + DENSE_ARCHITECTURES
+if TYPE_CHECKING:
+    from grasp_studio.networks.base import PRIOR_LOGIT, GraspNet
+    from grasp_studio.networks.dense import (
+        DenseGraspNet,
+        EncoderDecoder,
+        ResUNet,
+        ResUNetPreActivation,
+        UNet,
+    )
+    from grasp_studio.networks.registry import NETWORKS, build_network, count_parameters
+    from grasp_studio.networks.sparse import (
+        EMPTY_LOGIT,
+        SparseEncoderDecoder,
+        SparseGraspNet,
+        SparseResUNet,
+        SparseUNet,
+    )
 
-NETWORKS: dict[Architecture, type[GraspNet]] = {
-    "sparse-resunet": SparseResUNet,
-    "sparse-unet": SparseUNet,
-    "sparse-encdec": SparseEncoderDecoder,
-    "resunet-pre": ResUNetPreActivation,
-    "resunet": ResUNet,
-    "unet": UNet,
-    "encdec": EncoderDecoder,
-}
-
-ARCHITECTURE_NAMES: dict[Architecture, str] = {
-    "sparse-resunet": "Res-U-Net",
-    "sparse-unet": "U-Net",
-    "sparse-encdec": "encoder-decoder",
-    "resunet-pre": "dense Res-U-Net",
-    "resunet": "dense Res-U-Net (post-activation units)",
-    "unet": "dense U-Net",
-    "encdec": "dense encoder-decoder",
+# The names that need torch, by module: imported on first use (settings and ``--help`` need
+# only the names above).
+_HOMES: dict[str, str] = {
+    "PRIOR_LOGIT": "base",
+    "GraspNet": "base",
+    "DenseGraspNet": "dense",
+    "EncoderDecoder": "dense",
+    "ResUNet": "dense",
+    "ResUNetPreActivation": "dense",
+    "UNet": "dense",
+    "NETWORKS": "registry",
+    "build_network": "registry",
+    "count_parameters": "registry",
+    "EMPTY_LOGIT": "sparse",
+    "SparseEncoderDecoder": "sparse",
+    "SparseGraspNet": "sparse",
+    "SparseResUNet": "sparse",
+    "SparseUNet": "sparse",
 }
 
 
-def build_network(
-    architecture: Architecture,
-    *,
-    base_width: int = DEFAULT_BASE_WIDTH,
-    levels: int = DEFAULT_LEVELS,
-    dropout: float = 0.0,
-) -> GraspNet:
-    """Construct one of the networks by name.
-
-    Args:
-        architecture: One of :data:`ARCHITECTURES`.
-        base_width: Channels of the first stage (doubled per level).
-        levels: Down-sampling stages.
-        dropout: Channel dropout after the bottleneck (training only).
-
-    Raises:
-        GraspStudioError: for an unknown architecture name, non-positive widths or levels, or a
-            dropout outside [0, 1).
-    """
-    if architecture not in NETWORKS:
-        raise GraspStudioError(
-            f"unknown architecture {architecture!r}; choose one of {', '.join(ARCHITECTURES)}"
-        )
-    return NETWORKS[architecture](base_width=base_width, levels=levels, dropout=dropout)
-
-
-def count_parameters(model: nn.Module) -> int:
-    """Number of trainable parameters."""
-    return sum(p.numel() for p in model.parameters() if p.requires_grad)
+def __getattr__(name: str) -> Any:
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module 'grasp_studio.networks' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"grasp_studio.networks.{home}"), name)
+    globals()[name] = value
+    return value
 
 
 __all__ = [

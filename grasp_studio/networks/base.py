@@ -6,12 +6,9 @@ import torch
 from torch import nn
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.voxelize import GRID_RESOLUTION
+from grasp_studio.networks.names import DEFAULT_BASE_WIDTH, DEFAULT_LEVELS, MAX_LEVELS
 
-DEFAULT_BASE_WIDTH = 16
-DEFAULT_LEVELS = 3
-# Each level halves the grid: the training grid (32³) admits five, down to 1³.
-MAX_LEVELS = GRID_RESOLUTION.bit_length() - 1
+__all__ = ["DEFAULT_BASE_WIDTH", "DEFAULT_LEVELS", "MAX_LEVELS", "PRIOR_LOGIT", "GraspNet"]
 # Start the head from the prior of a rare class (about 0.3 % of voxels are graspable) instead
 # of 0.5 everywhere: otherwise the first epochs only learn to say "no" (Lin et al., focal-loss
 # paper, sec. 3.3).

@@ -27,10 +27,10 @@ def cluster_points(
 ) -> tuple[np.ndarray, np.ndarray]:
     """K-means → (labels (g,), centroids (m, 3)); seeded, deterministic.
 
-    Seeds with scikit-learn's k-means++ (``sklearn.cluster.kmeans_plusplus``) and runs Lloyd's
-    iterations in numpy: on this small problem (m ≤ 8) that takes a fraction of a millisecond,
-    where ``sklearn.cluster.KMeans`` spends 6–35 ms in set-up and thread pools (measured here).
-    Of ``n_init`` seeded restarts the lowest inertia wins.
+    Greedy k-means++ seeding (:func:`kmeans_plusplus`, as scikit-learn's) and Lloyd's
+    iterations, in numpy: the problem is small (m ≤ 8 clusters of a few hundred cells), where
+    a general K-means library spends far longer in set-up than in the arithmetic. Of
+    ``n_init`` seeded restarts the lowest inertia wins.
 
     Args:
         points: (g, 3) points.
@@ -45,8 +45,6 @@ def cluster_points(
     """
     if n_clusters <= 1 or len(points) <= 1:
         return np.zeros(len(points), dtype=np.int64), points.mean(axis=0, keepdims=True)
-    from sklearn.cluster import kmeans_plusplus
-
     if cell is not None:
         samples, weights = voxel_means(points, cell, points.min(axis=0))
     else:
@@ -54,8 +52,8 @@ def cluster_points(
     n_clusters = min(n_clusters, len(samples))
     best: tuple[float, np.ndarray] | None = None
     for attempt in range(max(n_init, 1)):
-        centres, _ = kmeans_plusplus(
-            samples, n_clusters, sample_weight=weights, random_state=seed + attempt
+        centres = kmeans_plusplus(
+            samples, weights, n_clusters, np.random.default_rng(seed + attempt)
         )
         for _ in range(max_iter):  # iterations, each vectorised over points and clusters
             labels = _nearest(samples, centres)
@@ -84,6 +82,33 @@ def cluster_points(
         [np.bincount(labels, weights=points[:, d], minlength=len(used)) for d in range(3)], 1
     )
     return labels.astype(np.int64), sums / counts[:, None]
+
+
+def kmeans_plusplus(
+    samples: np.ndarray, weights: np.ndarray, n_clusters: int, rng: np.random.Generator
+) -> np.ndarray:
+    """Greedy k-means++ seeds (Arthur & Vassilvitskii; scikit-learn's variant): (m, 3).
+
+    Each next centre is the best, by the weighted potential it leaves, of ``2 + ln m``
+    candidates drawn with probability ∝ weight × squared distance to the nearest centre.
+    """
+    n = len(samples)
+    trials = 2 + int(math.log(n_clusters))
+    centres = np.empty((n_clusters, samples.shape[1]))
+    first = int(rng.choice(n, p=weights / weights.sum()))
+    centres[0] = samples[first]
+    closest = ((samples - samples[first]) ** 2).sum(axis=1)
+    potential = float(weights @ closest)
+    for c in range(1, n_clusters):
+        draws = rng.random(trials) * potential
+        picked = np.minimum(np.searchsorted(np.cumsum(weights * closest), draws), n - 1)
+        distances = ((samples[None, :, :] - samples[picked][:, None, :]) ** 2).sum(axis=2)
+        np.minimum(closest[None, :], distances, out=distances)
+        potentials = distances @ weights
+        best = int(np.argmin(potentials))
+        centres[c] = samples[picked[best]]
+        closest, potential = distances[best], float(potentials[best])
+    return centres
 
 
 def _nearest(points: np.ndarray, centres: np.ndarray) -> np.ndarray:

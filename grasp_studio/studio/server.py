@@ -78,6 +78,8 @@ class Studio:
         self.catalogue = Catalogue(build_catalogue(config.objects_dir))
         self.executor = ThreadPoolExecutor(max_workers=2, thread_name_prefix="studio-worker")
         self.views: dict[int, ClientView] = {}
+        # Before the page is served: its first prediction must not pay the one-off costs.
+        self._warm_up()
         self.server = viser.ViserServer(host=config.host, port=config.port, verbose=False)
         self.server.gui.configure_theme(
             show_share_button=False, control_width="medium", brand_color=(232, 112, 42)
@@ -96,7 +98,6 @@ class Studio:
         self._show_first_object()
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
-        self.executor.submit(self._warm_up)
 
     @property
     def url(self) -> str:
@@ -129,18 +130,21 @@ class Studio:
         self.server.initial_camera.look_at = tuple(target)
 
     def _warm_up(self) -> None:
-        """Pay the one-off costs (loading the network, the first K-means call: about 1 s)
-        before the first person waits for them."""
+        """Pay the one-off costs (loading the first network, the first pass of every stage of
+        the chain) before the first person waits for them."""
+        from grasp_studio.pipeline import run_pipeline
         from grasp_studio.planner import plan_grasp
 
+        points, labels = generate_object("mug", 0).sample_points(self.config.point_count)
+        plan_grasp(points, points[labels], table_z=0.0)
         names = self.registry.available()
+        if not names:
+            return
         try:
-            if names:
-                self.registry.get(names[0])
+            predictor = self.registry.get(names[0])
+            run_pipeline(points, predictor.predictor, table_z=0.0)  # past the answer cache
         except GraspStudioError:
             pass  # a broken checkpoint is reported when a tab asks for it
-        points, labels = generate_object("mug", 0).sample_points(2000)
-        plan_grasp(points, points[labels], table_z=self.config.table_z)
 
     def _connect(self, client: viser.ClientHandle) -> None:
         view = ClientView(self, client)

@@ -1,17 +1,51 @@
 """Training with the paper's recipe: the settings (:mod:`.config`), the objective and weight
-average (:mod:`.objectives`) and the resumable loop (:mod:`.trainer`)."""
+average (:mod:`.objectives`) and the resumable loop (:mod:`.trainer`).
+
+The settings import without torch (the command line's ``--help`` reads them); the rest is
+imported on first use.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
 
 from grasp_studio.training.config import Loss, TrainConfig, output_paths
-from grasp_studio.training.objectives import make_loss, soft_dice_loss, warmed_up_average
-from grasp_studio.training.trainer import (
-    LOG_FIELDS,
-    RESUME_FIELDS,
-    EpochRecord,
-    Trainer,
-    TrainingStateError,
-    epoch_samples,
-    record_split_scores,
-)
+
+if TYPE_CHECKING:
+    from grasp_studio.training.objectives import make_loss, soft_dice_loss, warmed_up_average
+    from grasp_studio.training.trainer import (
+        LOG_FIELDS,
+        RESUME_FIELDS,
+        EpochRecord,
+        Trainer,
+        TrainingStateError,
+        epoch_samples,
+        record_split_scores,
+    )
+
+_HOMES: dict[str, str] = {
+    "make_loss": "objectives",
+    "soft_dice_loss": "objectives",
+    "warmed_up_average": "objectives",
+    "LOG_FIELDS": "trainer",
+    "RESUME_FIELDS": "trainer",
+    "EpochRecord": "trainer",
+    "Trainer": "trainer",
+    "TrainingStateError": "trainer",
+    "epoch_samples": "trainer",
+    "record_split_scores": "trainer",
+}
+
+
+def __getattr__(name: str) -> Any:
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module 'grasp_studio.training' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"grasp_studio.training.{home}"), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "LOG_FIELDS",

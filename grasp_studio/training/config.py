@@ -9,12 +9,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Literal, get_args
 
-import torch
 import tyro
 
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.networks import ARCHITECTURES, MAX_LEVELS, Architecture
-from grasp_studio.predict import Precision
+from grasp_studio.networks.names import Precision
 
 Loss = Literal["bce", "bce+dice"]
 
@@ -115,6 +114,8 @@ class TrainConfig:
             if not valid:
                 raise GraspStudioError(f"{name} must be {requirement}, got {getattr(self, name)!r}")
         if self.device != "auto":
+            import torch
+
             try:
                 torch.device(self.device)
             except RuntimeError:

@@ -1,0 +1,52 @@
+"""The networks by name: :func:`build_network` constructs one from the name checkpoints record."""
+
+from __future__ import annotations
+
+from torch import nn
+
+from grasp_studio.errors import GraspStudioError
+from grasp_studio.networks.base import DEFAULT_BASE_WIDTH, DEFAULT_LEVELS, GraspNet
+from grasp_studio.networks.dense import EncoderDecoder, ResUNet, ResUNetPreActivation, UNet
+from grasp_studio.networks.names import ARCHITECTURES, Architecture
+from grasp_studio.networks.sparse import SparseEncoderDecoder, SparseResUNet, SparseUNet
+
+NETWORKS: dict[Architecture, type[GraspNet]] = {
+    "sparse-resunet": SparseResUNet,
+    "sparse-unet": SparseUNet,
+    "sparse-encdec": SparseEncoderDecoder,
+    "resunet-pre": ResUNetPreActivation,
+    "resunet": ResUNet,
+    "unet": UNet,
+    "encdec": EncoderDecoder,
+}
+
+
+def build_network(
+    architecture: Architecture,
+    *,
+    base_width: int = DEFAULT_BASE_WIDTH,
+    levels: int = DEFAULT_LEVELS,
+    dropout: float = 0.0,
+) -> GraspNet:
+    """Construct one of the networks by name.
+
+    Args:
+        architecture: One of :data:`ARCHITECTURES`.
+        base_width: Channels of the first stage (doubled per level).
+        levels: Down-sampling stages.
+        dropout: Channel dropout after the bottleneck (training only).
+
+    Raises:
+        GraspStudioError: for an unknown architecture name, non-positive widths or levels, or a
+            dropout outside [0, 1).
+    """
+    if architecture not in NETWORKS:
+        raise GraspStudioError(
+            f"unknown architecture {architecture!r}; choose one of {', '.join(ARCHITECTURES)}"
+        )
+    return NETWORKS[architecture](base_width=base_width, levels=levels, dropout=dropout)
+
+
+def count_parameters(model: nn.Module) -> int:
+    """Number of trainable parameters."""
+    return sum(p.numel() for p in model.parameters() if p.requires_grad)
