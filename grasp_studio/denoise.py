@@ -1,66 +1,70 @@
 """Noisy clouds → clean ones, before they are voxelized: the table crop, outliers, the surface.
 
-Why: Gaussian noise of σ ≈ one voxel (the paper's strongest level, ``--noise 0.9``) does not
-mainly scatter stray points. It thickens every surface into a fuzzy layer about 4σ deep
-(2–5 cm on a 20–40 cm object), so that the grid holds up to four times the voxels of the clean
-cloud, every part looks several centimetres wider than it is, and points lie in the fingers'
-way wherever they would close. Points below the table and isolated speckle voxels are few
-(measured on the dataset's test models: 0.1–3 % of the points, fewer than 10 voxels).
+Three stages, each optional (:class:`DenoiseConfig`), all on cells of one voxel of the 32³
+grid the cloud will be voxelized in (see ``docs/planner.md``, Cleaning):
 
-The stages, each optional (:class:`DenoiseConfig`):
-
-1. **Table crop.** Points more than ``table_margin`` below the table plane cannot be the
-   object's: dropped.
-2. **Statistical outliers.** A point whose mean distance to its ``outlier_neighbours``
-   nearest neighbours exceeds the cloud's mean of that distance by ``outlier_std_ratio``
-   standard deviations is dropped (scipy's ``cKDTree``; PCL's ``StatisticalOutlierRemoval``).
-3. **Surface projection.** Each point is moved onto the plane fitted (PCA) to its
-   ``surface_neighbours`` nearest neighbours: a one-step moving-least-squares smoothing that
-   pulls the fuzzy layer back onto the surface. The displacement is capped at
-   ``max_shift`` so that corners and thin parts are not dragged far.
+1. **Table crop**: points more than ``table_margin`` below the table are dropped.
+2. **Outliers**: a point whose 3×3×3 cells hold fewer than ``outlier_fraction`` of the median
+   point's count is a stray, and dropped.
+3. **Surface projection**: each point moves onto the plane fitted (PCA, closed form) to the
+   points of its 3×3×3 cells where they are planar, in ``passes`` rounds, by at most
+   ``max_shift``; skipped when the cloud measures clean (its median distance to those planes
+   under ``clean_voxels``).
 
 Pure: arrays in, a :class:`DenoiseResult` out.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from grasp_studio.errors import GraspStudioError
+from grasp_studio.voxelize import GRID_RESOLUTION
 
 
 @dataclass(frozen=True)
 class DenoiseConfig:
-    """Settings of :func:`denoise_points` (0 turns a stage off).
+    """Settings of :func:`denoise_points`.
 
     Attributes:
         table_margin: Points more than this (m) below the table are dropped; None: keep them.
-        outlier_neighbours: Neighbours of the statistical outlier test; 0: off.
-        outlier_std_ratio: Standard deviations above the mean neighbour distance to drop.
-        surface_neighbours: Neighbours of the surface projection; 0: off.
-        max_shift: Largest move (m) of a point by the surface projection.
+        outlier_fraction: A point is a stray when its 3×3×3 cells hold fewer points than this
+            fraction of the median point's; 0: keep every point.
+        project: Move points onto their local plane.
+        passes: Projections one after the other (each refits the planes to the moved points:
+            a layer thicker than the neighbourhood needs more than one).
+        max_shift: Largest move (m) of a point by the projection.
+        clean_voxels: The projection is skipped when the median point lies within this many
+            voxels of its local plane (a clean cloud).
+        planarity: A neighbourhood counts as planar (and its points move) when its variance
+            across the plane is at most this fraction of the next smallest one; a thin stem's
+            neighbourhood is a line, not a plane, and its points stay.
     """
 
     table_margin: float | None = 0.002
-    outlier_neighbours: int = 8
-    outlier_std_ratio: float = 2.0
-    surface_neighbours: int = 16
+    outlier_fraction: float = 0.1
+    project: bool = True
+    passes: int = 2
     max_shift: float = 0.02
+    clean_voxels: float = 0.45
+    planarity: float = 0.5
 
     def validate(self) -> None:
         """Raise :class:`GraspStudioError` for settings that cannot work."""
-        if self.outlier_neighbours < 0 or self.surface_neighbours < 0:
-            raise GraspStudioError("denoise neighbour counts must be at least 0")
-        if not self.outlier_std_ratio > 0 or not self.max_shift >= 0:
-            raise GraspStudioError("outlier_std_ratio must be positive and max_shift ≥ 0")
+        if not 0.0 <= self.outlier_fraction < 1.0:
+            raise GraspStudioError("outlier_fraction must lie in [0, 1)")
+        if self.passes < 1:
+            raise GraspStudioError("passes must be at least 1")
+        if not self.max_shift >= 0 or not self.clean_voxels >= 0:
+            raise GraspStudioError("max_shift and clean_voxels must be at least 0")
+        if not 0.0 < self.planarity <= 1.0:
+            raise GraspStudioError("planarity must lie in (0, 1]")
 
 
-NO_DENOISE = DenoiseConfig(
-    table_margin=None, outlier_neighbours=0, surface_neighbours=0, max_shift=0.0
-)
+NO_DENOISE = DenoiseConfig(table_margin=None, outlier_fraction=0.0, project=False)
 
 
 @dataclass
@@ -71,8 +75,10 @@ class DenoiseResult:
         points: (m, 3) the cleaned points.
         source_index: (m,) row of the input each cleaned point came from.
         below_table: Points dropped by the table crop.
-        outliers: Points dropped by the statistical test.
-        mean_shift: Mean move (m) of the surface projection (0 when off).
+        outliers: Points dropped as strays.
+        mean_shift: Mean move (m) of the surface projection (0 when it did not run).
+        noise_voxels: The measured noise: the median point's distance to its local plane, in
+            voxels (NaN when not measured).
     """
 
     points: np.ndarray
@@ -80,112 +86,160 @@ class DenoiseResult:
     below_table: int
     outliers: int
     mean_shift: float
+    noise_voxels: float = math.nan
 
-    def summary(self) -> dict[str, float | int]:
+    def summary(self) -> dict[str, float | int | None]:
         """JSON-friendly counts."""
         return {
             "n_kept": len(self.points),
             "below_table": self.below_table,
             "outliers": self.outliers,
             "mean_shift_m": self.mean_shift,
+            "noise_voxels": None if math.isnan(self.noise_voxels) else self.noise_voxels,
         }
 
 
-def _query(tree: cKDTree, points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """The ``k`` nearest tree points of each of ``points`` (on every core: each query is
-    independent, so the answer is the same as on one)."""
-    distances, index = tree.query(points, k=k, workers=-1)
-    return distances.reshape(len(points), k), index.reshape(len(points), k)
+@dataclass(frozen=True)
+class _Cells:
+    """Points binned in cubic cells, on a dense grid padded by ``reach`` empty cells."""
+
+    flat: np.ndarray  # (n,) flat cell of each point
+    shape: tuple[int, int, int]
+    reach: int
+
+    @classmethod
+    def of(cls, local: np.ndarray, reach: int) -> _Cells:
+        """Cells of edge 1 of ``local`` points (n, 3), none below 0 on any axis."""
+        index = local.astype(np.int64) + reach
+        i, j, k = index[:, 0], index[:, 1], index[:, 2]
+        span = (int(i.max()) + 1 + reach, int(j.max()) + 1 + reach, int(k.max()) + 1 + reach)
+        return cls((i * span[1] + j) * span[2] + k, span, reach)
+
+    @property
+    def size(self) -> int:
+        return self.shape[0] * self.shape[1] * self.shape[2]
+
+    def neighbourhood_sums(self, values: np.ndarray | None) -> np.ndarray:
+        """Per cell (flat), the sum of ``values`` (n,) (None: 1 each) over the points of the
+        (2 reach + 1)³ cells around it."""
+        grid = np.bincount(self.flat, weights=values, minlength=self.size)
+        return _box(grid.reshape(self.shape), self.reach).reshape(-1)
 
 
-def _inliers_from(distances: np.ndarray, std_ratio: float) -> np.ndarray:
-    """The statistical test on (n, 1 + neighbours) sorted neighbour distances (self first)."""
-    mean = distances[:, 1:].mean(axis=1)
-    return mean <= mean.mean() + std_ratio * mean.std()
+def _bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-axis minimum and maximum of (n, 3) points (column by column: a reduction over
+    axis 0 of an (n, 3) array takes numpy's slow path)."""
+    columns = [points[:, d] for d in range(3)]
+    return np.array([c.min() for c in columns]), np.array([c.max() for c in columns])
 
 
-def _sum_rows(values: np.ndarray) -> np.ndarray:
-    """Σ of the rows of a (k, n) array, added in row order."""
-    total = values[0].copy()
-    for row in values[1:]:
-        total += row
-    return total
-
-
-def _project(points: np.ndarray, neighbour: np.ndarray, max_shift: float) -> np.ndarray:
-    """Each point moved onto the PCA plane of its rows ``neighbour`` (n, k) (capped move).
-
-    Computed per coordinate on (k, n) arrays, summed over k one neighbour after the other: the
-    same arithmetic, bit for bit, as the mean and ``einsum`` covariance of the (n, k, 3)
-    patches (whose sums run in that order), and several times faster. (``sum(axis=0)`` on the
-    (k, n) arrays may add in another order.)
-    """
-    k = neighbour.shape[1]
-    across = neighbour.T
-    centred, centres = [], []
+def _box(grid: np.ndarray, reach: int) -> np.ndarray:
+    """Box sums of width 2 reach + 1 over the three axes (cells within ``reach`` of the edge
+    are left at 0: they are padding)."""
+    width = 2 * reach + 1
     for axis in range(3):
-        values = points[:, axis][across]  # (k, n)
-        centre = _sum_rows(values) / k
-        centres.append(centre)
-        centred.append(values - centre)
-    covariance = np.empty((len(points), 3, 3))
-    for i in range(3):
-        for j in range(i, 3):
-            products = centred[i] * centred[j]
-            covariance[:, i, j] = covariance[:, j, i] = _sum_rows(products) / k
-    normals = np.linalg.eigh(covariance)[1][:, :, 0]  # the smallest eigenvalue's vector
-    offset = np.einsum("ni,ni->n", points - np.stack(centres, axis=1), normals)
-    offset = np.clip(offset, -max_shift, max_shift)
-    return points - offset[:, None] * normals
+        moved = np.moveaxis(grid, axis, -1)
+        summed = np.zeros_like(moved)
+        inner = summed[..., reach:-reach]
+        for shift in range(width):
+            inner += moved[..., shift : moved.shape[-1] - width + 1 + shift]
+        grid = np.moveaxis(summed, -1, axis)
+    return grid
 
 
-def statistical_inliers(points: np.ndarray, *, neighbours: int, std_ratio: float) -> np.ndarray:
-    """(n,) bool: points whose mean distance to their neighbours is not an outlier's."""
-    if neighbours < 1 or len(points) <= neighbours:
-        return np.ones(len(points), dtype=bool)
-    return _inliers_from(_query(cKDTree(points), points, neighbours + 1)[0], std_ratio)
+def smallest_eigenvectors(covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (k, 3), ascending, and the smallest one's unit vector (k, 3), in closed form.
 
-
-def project_to_surface(points: np.ndarray, *, neighbours: int, max_shift: float) -> np.ndarray:
-    """Each point moved onto the PCA plane of its ``neighbours`` nearest points (capped move)."""
-    if neighbours < 3 or len(points) <= neighbours:
-        return points.copy()
-    return _project(points, _query(cKDTree(points), points, neighbours)[1], max_shift)
-
-
-def _neighbours_among(
-    tree: cKDTree, points: np.ndarray, index: np.ndarray, kept: np.ndarray, k: int
-) -> np.ndarray:
-    """(m, k) the ``k`` nearest kept points of each kept point, as rows of ``points[kept]``.
-
-    ``index`` holds each point's nearest rows of ``points`` (at least ``k``, nearest first): a
-    kept point none of whose first ``k`` is dropped has its answer there; the others (about
-    a fifth) are asked again for more neighbours, until ``k`` of them are kept. The same rows,
-    in the same order, as a tree of the kept points gives (distance ties aside).
+    The trigonometric solution of the characteristic cubic (Smith, 1961) and the largest cross
+    product of two rows of ``A − λ I``; symmetric (k, 3, 3) input.
     """
-    row_of = np.full(len(points), -1, dtype=np.int64)
-    row_of[kept] = np.arange(len(kept))
-    candidates = row_of[index[kept, :k]]
-    short = np.flatnonzero((candidates < 0).any(axis=1))
-    wanted = 2 * k
-    while len(short):
-        wanted = min(wanted, len(points))
-        more = row_of[_query(tree, points[kept[short]], wanted)[1]]
-        found = more >= 0
-        # Every point is asked for at last, so the k kept ones are there.
-        complete = (found.sum(axis=1) >= k) | (wanted == len(points))
-        done = short[complete]
-        # The first k kept neighbours, in distance order (a stable sort keeps the order).
-        order = np.argsort(~found[complete], axis=1, kind="stable")[:, :k]
-        candidates[done] = np.take_along_axis(more[complete], order, axis=1)
-        short, wanted = short[~complete], 2 * wanted
-    return candidates
+    xx, xy, xz = covariance[:, 0, 0], covariance[:, 0, 1], covariance[:, 0, 2]
+    yy, yz, zz = covariance[:, 1, 1], covariance[:, 1, 2], covariance[:, 2, 2]
+    q = (xx + yy + zz) / 3.0
+    dx, dy, dz = xx - q, yy - q, zz - q
+    off = xy * xy + xz * xz + yz * yz
+    p = np.sqrt((dx * dx + dy * dy + dz * dz + 2.0 * off) / 6.0)
+    safe = np.where(p > 0, p, 1.0)
+    # det(A − q I) / p³ / 2, the cosine of three times the angle of the roots.
+    det = dx * (dy * dz - yz * yz) - xy * (xy * dz - yz * xz) + xz * (xy * yz - dy * xz)
+    phi = np.arccos(np.clip(det / (2.0 * safe**3), -1.0, 1.0)) / 3.0
+    largest = q + 2.0 * p * np.cos(phi)
+    smallest = q + 2.0 * p * np.cos(phi + 2.0 * math.pi / 3.0)
+    values = np.stack([smallest, 3.0 * q - largest - smallest, largest], axis=1)
+    # Rows of A − λ I; the eigenvector is ⟂ to all three: the largest of their cross products.
+    a, b, c = xx - smallest, yy - smallest, zz - smallest
+    crosses = np.stack(
+        [
+            np.stack([xy * yz - xz * b, xz * xy - a * yz, a * b - xy * xy], axis=1),
+            np.stack([xy * c - xz * yz, xz * xz - a * c, a * yz - xy * xz], axis=1),
+            np.stack([b * c - yz * yz, yz * xz - xy * c, xy * yz - b * xz], axis=1),
+        ]
+    )
+    norms = np.einsum("rki,rki->rk", crosses, crosses)
+    best = np.argmax(norms, axis=0)
+    rows = np.arange(len(q))
+    picked, length = crosses[best, rows], np.sqrt(norms[best, rows])
+    vectors = np.where(
+        length[:, None] > 0, picked / np.where(length > 0, length, 1.0)[:, None], [0.0, 0.0, 1.0]
+    )
+    return values, vectors
+
+
+def _planes(
+    local: np.ndarray, planarity: float, reach: int = 1
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per point the plane of its cell's neighbourhood: (mean (n, 3), normal (n, 3), variance
+    across (n,), planar (n,)), computed once per occupied cell."""
+    # Moved points may lie below the first cell: count cells from the whole cells below them.
+    origin = np.minimum(np.floor(_bounds(local)[0]), 0.0)
+    local = local - origin
+    cells = _Cells.of(local, reach)
+    count_grid = np.bincount(cells.flat, minlength=cells.size)
+    occupied = np.flatnonzero(count_grid)
+    row = np.zeros(cells.size, dtype=np.int64)
+    row[occupied] = np.arange(len(occupied))
+    count = _box(count_grid.reshape(cells.shape).astype(np.float64), reach).reshape(-1)[occupied]
+    mean = (
+        np.stack([cells.neighbourhood_sums(local[:, d])[occupied] for d in range(3)], axis=1)
+        / count[:, None]
+    )
+    covariance = np.empty((len(occupied), 3, 3))
+    for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)):
+        second = cells.neighbourhood_sums(local[:, i] * local[:, j])[occupied] / count
+        covariance[:, i, j] = covariance[:, j, i] = second - mean[:, i] * mean[:, j]
+    values, normals = smallest_eigenvectors(covariance)
+    across = np.maximum(values[:, 0], 0.0)
+    planar = (count >= 6) & (across <= planarity * values[:, 1])
+    at = row[cells.flat]
+    return mean[at] + origin, normals[at], across[at], planar[at]
+
+
+def _project(local: np.ndarray, config: DenoiseConfig, voxel: float) -> tuple[np.ndarray, float]:
+    """(moved points (n, 3) in voxels, measured noise in voxels) of the surface projection."""
+    limit = config.max_shift / voxel
+    moved, noise = local, math.nan
+    for _ in range(config.passes):
+        mean, normals, across, planar = _planes(moved, config.planarity)
+        if math.isnan(noise):
+            noise = float(np.median(np.sqrt(across[planar]))) if planar.any() else 0.0
+            if noise < config.clean_voxels:
+                return local, noise  # measured clean: nothing to pull back
+        offset = np.einsum("ni,ni->n", moved - mean, normals)
+        offset = np.where(planar, offset, 0.0)
+        # The cap holds for the passes together: no point strays far from where it was seen.
+        moved = moved - offset[:, None] * normals
+        shift = moved - local
+        length = np.sqrt(np.einsum("ni,ni->n", shift, shift))
+        too_far = length > limit
+        if too_far.any():
+            moved[too_far] = local[too_far] + shift[too_far] * (limit / length[too_far, None])
+    return moved, noise
 
 
 def denoise_points(
     points: np.ndarray, *, table_z: float, config: DenoiseConfig = DenoiseConfig()
 ) -> DenoiseResult:
-    """Crop below the table, drop statistical outliers, project onto the local surface.
+    """Crop below the table, drop the strays, project onto the local surface.
 
     Args:
         points: (n, 3) world points (finite).
@@ -197,7 +251,6 @@ def denoise_points(
         returned as it is (nothing to clean it against).
     """
     config.validate()
-    ratio = config.outlier_std_ratio
     points = np.asarray(points, dtype=np.float64)
     source = np.arange(len(points))
     below = 0
@@ -206,40 +259,30 @@ def denoise_points(
         if above.any():
             below = int((~above).sum())
             source = source[above]
-    cropped = points[source]
-    # One tree and one query serve both stages: the outlier test's neighbours are the first
-    # columns of the projection's, and the projection's among the kept points are mostly
-    # there too (see _neighbours_among).
-    test = config.outlier_neighbours >= 1 and len(cropped) > config.outlier_neighbours
-    wanted = max(
-        config.outlier_neighbours + 1 if test else 0,
-        config.surface_neighbours if config.surface_neighbours >= 3 else 0,
-    )
-    tree, index = None, np.empty((len(cropped), 0), dtype=np.int64)
-    inliers = np.ones(len(cropped), dtype=bool)
-    if wanted and len(cropped) > 1:
-        tree = cKDTree(cropped)
-        distances, index = _query(tree, cropped, min(wanted, len(cropped)))
-        if test:
-            inliers = _inliers_from(distances[:, : config.outlier_neighbours + 1], ratio)
-    outliers = int((~inliers).sum())
-    kept_rows = np.flatnonzero(inliers)
-    source = source[kept_rows]
     kept = points[source]
-    k = config.surface_neighbours
-    if k < 3 or len(kept) <= k:
-        cleaned = kept.copy()
-    else:
-        assert tree is not None
-        neighbour = (
-            index[:, :k] if outliers == 0 else _neighbours_among(tree, cropped, index, kept_rows, k)
-        )
-        cleaned = _project(kept, neighbour, config.max_shift)
-    shift = float(np.linalg.norm(cleaned - kept, axis=1).mean()) if len(kept) else 0.0
-    return DenoiseResult(
-        points=cleaned,
-        source_index=source,
-        below_table=below,
-        outliers=outliers,
-        mean_shift=shift,
-    )
+    if len(kept) < 2:
+        return DenoiseResult(kept.copy(), source, below, 0, 0.0)
+    low, high = _bounds(kept)
+    extent = float((high - low).max())
+    if not extent > 0:
+        return DenoiseResult(kept.copy(), source, below, 0, 0.0)
+    # Cells of one voxel of the 32³ grid fitted to these points (grasp_studio.voxelize).
+    voxel = extent / (GRID_RESOLUTION - 1)
+    local = (kept - low) * (1.0 / voxel)
+    outliers = 0
+    if config.outlier_fraction > 0:
+        cells = _Cells.of(local, 1)
+        neighbours = cells.neighbourhood_sums(None)[cells.flat]
+        inliers = neighbours >= config.outlier_fraction * np.median(neighbours)
+        outliers = int(len(inliers) - np.count_nonzero(inliers))
+        if outliers:
+            source, kept, local = source[inliers], kept[inliers], local[inliers]
+    if not config.project:
+        return DenoiseResult(kept.copy(), source, below, outliers, 0.0)
+    moved, noise = _project(local, config, voxel)
+    if moved is local:
+        return DenoiseResult(kept.copy(), source, below, outliers, 0.0, noise)
+    cleaned = moved * voxel + low
+    moves = cleaned - kept
+    shift = float(np.sqrt(np.einsum("ni,ni->n", moves, moves)).mean())
+    return DenoiseResult(cleaned, source, below, outliers, shift, noise)

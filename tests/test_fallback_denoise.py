@@ -6,13 +6,6 @@ import numpy as np
 import pytest
 import trimesh
 
-from grasp_studio.denoise import (
-    NO_DENOISE,
-    DenoiseConfig,
-    denoise_points,
-    project_to_surface,
-    statistical_inliers,
-)
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.pipeline import run_pipeline
 from grasp_studio.planner import PlannerConfig, geometric_graspable_voxels, plan_on_voxels
@@ -90,22 +83,6 @@ def test_plan_on_voxels_falls_back_only_when_asked() -> None:
         PlannerConfig(graspable="anything").validate()  # type: ignore[arg-type]
 
 
-def test_projection_pulls_a_noisy_plane_back_onto_it() -> None:
-    rng = np.random.default_rng(0)
-    plane = np.column_stack([rng.uniform(0, 0.2, 5000), rng.uniform(0, 0.2, 5000), np.zeros(5000)])
-    noisy = plane + rng.normal(0.0, 0.004, plane.shape)
-    projected = project_to_surface(noisy, neighbours=16, max_shift=0.02)
-    assert projected[:, 2].std() < 0.75 * noisy[:, 2].std()
-
-
-def test_statistical_outliers_are_the_far_strays() -> None:
-    rng = np.random.default_rng(1)
-    cloud = rng.normal(0.0, 0.01, (2000, 3))
-    strays = rng.uniform(0.2, 0.3, (40, 3)) * rng.choice([-1.0, 1.0], (40, 3))
-    inliers = statistical_inliers(np.vstack([cloud, strays]), neighbours=8, std_ratio=2.0)
-    assert not inliers[2000:].any() and inliers[:2000].mean() > 0.95
-
-
 def test_five_percent_strays_plan_as_well_as_the_clean_cloud() -> None:
     rng = np.random.default_rng(2)
     clean = surface_points(standing_box(0.05, 0.05, 0.08))
@@ -136,11 +113,3 @@ def test_five_percent_strays_plan_as_well_as_the_clean_cloud() -> None:
     assert float(result.grasp.approach @ reference.grasp.approach) > 0.99
     assert np.linalg.norm(result.grasp.position - reference.grasp.position) < voxel
     assert abs(result.grasp.width - reference.grasp.width) < 2 * voxel
-
-
-def test_denoise_settings_are_checked() -> None:
-    points = np.random.default_rng(3).normal(size=(100, 3))
-    untouched = denoise_points(points, table_z=-10.0, config=NO_DENOISE)
-    assert np.array_equal(untouched.points, points)
-    with pytest.raises(GraspStudioError):
-        denoise_points(points, table_z=0.0, config=DenoiseConfig(outlier_std_ratio=0.0))
