@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.voxelize import GRID_RESOLUTION
+from grasp_studio.voxelize import GRID_RESOLUTION, point_bounds
 
 
 @dataclass(frozen=True)
@@ -126,13 +126,6 @@ class _Cells:
         return _box(grid.reshape(self.shape), self.reach).reshape(-1)
 
 
-def _bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-axis minimum and maximum of (n, 3) points (column by column: a reduction over
-    axis 0 of an (n, 3) array takes numpy's slow path)."""
-    columns = [points[:, d] for d in range(3)]
-    return np.array([c.min() for c in columns]), np.array([c.max() for c in columns])
-
-
 def _box(grid: np.ndarray, reach: int) -> np.ndarray:
     """Box sums of width 2 reach + 1 over the three axes (cells within ``reach`` of the edge
     are left at 0: they are padding)."""
@@ -191,7 +184,7 @@ def _planes(
     """Per point the plane of its cell's neighbourhood: (mean (n, 3), normal (n, 3), variance
     across (n,), planar (n,)), computed once per occupied cell."""
     # Moved points may lie below the first cell: count cells from the whole cells below them.
-    origin = np.minimum(np.floor(_bounds(local)[0]), 0.0)
+    origin = np.minimum(np.floor(point_bounds(local)[0]), 0.0)
     local = local - origin
     cells = _Cells.of(local, reach)
     count_grid = np.bincount(cells.flat, minlength=cells.size)
@@ -262,7 +255,7 @@ def denoise_points(
     kept = points[source]
     if len(kept) < 2:
         return DenoiseResult(kept.copy(), source, below, 0, 0.0)
-    low, high = _bounds(kept)
+    low, high = point_bounds(kept)
     extent = float((high - low).max())
     if not extent > 0:
         return DenoiseResult(kept.copy(), source, below, 0, 0.0)

@@ -165,8 +165,7 @@ class Predictor:
             )
         if not self.test_time_augmentation:
             return self._finite(self._network_probabilities(grids))
-        # All 8 views in few passes: one grid's 8 views as one batch took 56 ms against 8 x 10
-        # for the Res-U-Net on this machine's CPU.
+        # All 8 views in few passes: one batch of views costs less than a pass per view.
         turned = np.concatenate([dihedral_transform(grids, e) for e in range(DIHEDRAL_ELEMENTS)])
         probabilities = np.concatenate(
             [

@@ -109,14 +109,15 @@ def check_points(points: np.ndarray, *, name: str = "points") -> np.ndarray:
     if not np.issubdtype(array.dtype, np.number):
         raise VoxelizeError(f"{name} must be numeric, got dtype {array.dtype}")
     array = array.astype(np.float64, copy=False)
-    if not np.isfinite(array).all():  # the flat test is 20× faster than the per-point one
+    if not np.isfinite(array).all():  # the flat test is far cheaper
         bad = int((~np.isfinite(array).all(axis=1)).sum())
         raise VoxelizeError(f"{name} has {bad} point(s) with NaN or inf")
     return array
 
 
-def _bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-axis min and max; column by column is ~10× faster than ``min(axis=0)`` on (N, 3)."""
+def point_bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-axis min and max of (n, 3) points, column by column (``min(axis=0)`` on an (n, 3)
+    array takes numpy's slow path)."""
     columns = [points[:, axis] for axis in range(3)]
     return (
         np.array([c.min() for c in columns]),
@@ -139,7 +140,7 @@ def grid_transform_for(points: np.ndarray, *, resolution: int = GRID_RESOLUTION)
         VoxelizeError: if all points coincide (no extent to scale).
     """
     points = check_points(points)
-    low, high = _bounds(points)
+    low, high = point_bounds(points)
     extent = high - low
     longest = float(extent.max())
     if not longest > 0.0:

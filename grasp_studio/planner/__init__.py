@@ -7,6 +7,8 @@ Modules, in pipeline order:
 * :mod:`~grasp_studio.planner.clusters`: the K-means size rule, K-means, snapping;
 * :mod:`~grasp_studio.planner.table`: the table filter (the gripper's lowest point, depths);
 * :mod:`~grasp_studio.planner.scoring`: the paper's path score;
+* :mod:`~grasp_studio.planner.paths`: the working records, :class:`ObjectSamples` and
+  :class:`PathFans`;
 * :mod:`~grasp_studio.planner.improved`: the improved method's roll search and object checks;
 * :mod:`~grasp_studio.planner.clearance`: the chosen grasp's open gripper against the voxels;
 * :mod:`~grasp_studio.planner.fallback`: the parts a gripper can close on, by geometry alone;
@@ -41,7 +43,9 @@ from grasp_studio.planner.geometry import (
     principal_axis,
     voxel_means,
 )
+from grasp_studio.planner.improved import ObjectChecks
 from grasp_studio.planner.on_labels import PlanAttempt, plan_on_labels
+from grasp_studio.planner.paths import ObjectSamples, PathFans
 from grasp_studio.planner.plan import plan_grasp
 from grasp_studio.planner.reasons import (
     APPROACH_HITS_VOXELS,
@@ -86,6 +90,9 @@ __all__ = [
     "GraspPlan",
     "GraspableSource",
     "Method",
+    "ObjectChecks",
+    "ObjectSamples",
+    "PathFans",
     "PlanAttempt",
     "PlannerConfig",
     "PlanningError",

@@ -7,7 +7,8 @@ import math
 import numpy as np
 
 from grasp_studio.grasp import GripperSpec
-from grasp_studio.planner.geometry import voxel_means
+from grasp_studio.planner.geometry import column_mean, squared_norms, voxel_means
+from grasp_studio.voxelize import point_bounds
 
 
 def cluster_count(extent: float, gripper: GripperSpec, max_clusters: int) -> int:
@@ -44,9 +45,9 @@ def cluster_points(
             of one voxel this is the same clustering at the grid's resolution, and far cheaper.
     """
     if n_clusters <= 1 or len(points) <= 1:
-        return np.zeros(len(points), dtype=np.int64), points.mean(axis=0, keepdims=True)
+        return np.zeros(len(points), dtype=np.int64), column_mean(points)[None]
     if cell is not None:
-        samples, weights = voxel_means(points, cell, points.min(axis=0))
+        samples, weights = voxel_means(points, cell, point_bounds(points)[0])
     else:
         samples, weights = points, np.ones(len(points))
     n_clusters = min(n_clusters, len(samples))
@@ -71,7 +72,7 @@ def cluster_points(
             if np.array_equal(updated, centres):
                 break
             centres = updated
-        inertia = float((weights * ((samples - centres[labels]) ** 2).sum(axis=1)).sum())
+        inertia = float(weights @ squared_norms(samples - centres[labels]))
         if best is None or inertia < best[0]:
             best = (inertia, centres)
     assert best is not None
@@ -97,7 +98,7 @@ def kmeans_plusplus(
     centres = np.empty((n_clusters, samples.shape[1]))
     first = int(rng.choice(n, p=weights / weights.sum()))
     centres[0] = samples[first]
-    closest = ((samples - samples[first]) ** 2).sum(axis=1)
+    closest = squared_norms(samples - samples[first])
     potential = float(weights @ closest)
     for c in range(1, n_clusters):
         draws = rng.random(trials) * potential
@@ -127,7 +128,6 @@ def snap_to_part(
     snapped = centroids.copy()
     for k, centroid in enumerate(centroids):  # m ≤ max_clusters
         members = points[labels == k]
-        nearest = members[np.argmin(((members - centroid) ** 2).sum(axis=1))]
-        close = members[((members - nearest) ** 2).sum(axis=1) <= radius * radius]
-        snapped[k] = close.mean(axis=0)
+        nearest = members[np.argmin(squared_norms(members - centroid))]
+        snapped[k] = column_mean(members[squared_norms(members - nearest) <= radius * radius])
     return snapped

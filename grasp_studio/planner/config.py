@@ -57,6 +57,9 @@ class PlannerConfig:
         min_depth_fraction: Improved: shallowest acceptable grasp, same unit.
         check_block: Improved: paths per candidate in the first block of object checks
             (later blocks double).
+        check_every_candidate: Improved: check every candidate up to its own best path (for
+            a viewer that offers each candidate's grasp); otherwise the checks stop once no
+            unchecked path can beat the best passing one (the same chosen grasp, sooner).
         clearance_check: Improved: before a grasp is chosen, check its open gripper against
             the object's voxels along the approach and at the grasp
             (:mod:`~grasp_studio.planner.clearance`); a failing path is dropped with its
@@ -90,6 +93,7 @@ class PlannerConfig:
     max_depth_fraction: float = 0.8
     min_depth_fraction: float = 0.0
     check_block: int = 8
+    check_every_candidate: bool = False
     clearance_check: bool = True
     max_dropped: int = 32
     graspable: GraspableSource | None = None

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 
+from grasp_studio.voxelize import point_bounds
+
 # Where a candidate's main axis came from (GraspPlan.axis_sources), index = code.
 AXIS_SOURCES: tuple[str, ...] = ("part", "cluster", "object_near", "object")
 
@@ -26,7 +28,7 @@ def principal_axis(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     The axis sign is fixed (largest component positive) so that results are reproducible.
     """
     points = np.asarray(points, dtype=np.float64)
-    centred = points - points.mean(axis=0)
+    centred = points - column_mean(points)
     covariance = centred.T @ centred / max(len(points), 1)
     variances, vectors = np.linalg.eigh(covariance)
     axis = vectors[:, -1]
@@ -66,7 +68,7 @@ def local_axes(
         if axis is None:
             axis, source = part, 0
         if axis is None:
-            close = ((object_points - candidate) ** 2).sum(axis=1) <= radius * radius
+            close = squared_norms(object_points - candidate) <= radius * radius
             axis, source = elongated(object_points[close]), 2
         if axis is None:
             axis, source = whole, 3
@@ -84,7 +86,7 @@ def part_extent(points: np.ndarray, axis: np.ndarray) -> float:
 def _cell_index(points: np.ndarray, cell: float, origin: np.ndarray) -> tuple[np.ndarray, int]:
     """Flat index of each point's cubic cell (cells counted from ``origin``), and cell count."""
     index = ((points - origin) * (1.0 / cell)).astype(np.int64)
-    span = index.max(axis=0) + 1
+    span = point_bounds(index)[1] + 1
     return (index[:, 0] * span[1] + index[:, 1]) * span[2] + index[:, 2], int(span.prod())
 
 
@@ -110,6 +112,17 @@ def voxel_means(
         [np.bincount(flat, weights=weighted[:, d], minlength=size)[occupied] for d in range(3)], 1
     )
     return sums / totals[occupied, None], totals[occupied]
+
+
+def column_mean(points: np.ndarray) -> np.ndarray:
+    """Mean of the rows of (n, d) points (a product: ``mean(axis=0)`` of an (n, 3) array takes
+    numpy's slow path)."""
+    return np.ones(len(points)) @ points / max(len(points), 1)
+
+
+def squared_norms(vectors: np.ndarray) -> np.ndarray:
+    """|v|² of each row of (n, d) vectors."""
+    return np.einsum("ij,ij->i", vectors, vectors)
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

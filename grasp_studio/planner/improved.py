@@ -10,6 +10,7 @@ import numpy as np
 from grasp_studio.grasp import GripperSpec
 from grasp_studio.planner.config import PlannerConfig
 from grasp_studio.planner.geometry import cross
+from grasp_studio.planner.paths import ObjectSamples, PathFans
 from grasp_studio.planner.reasons import (
     FEASIBLE,
     GRIPPER_HITS_TABLE,
@@ -51,26 +52,35 @@ def choose_rolls(
     s_min = config.min_depth_fraction * gripper.finger_depth
     s_max = config.max_depth_fraction * gripper.finger_depth
     shape = base_closing.shape[:2]
-    closing = base_closing.copy()
-    rolls = np.zeros(shape)
-    low = np.full(shape, np.inf)
-    high = np.full(shape, -np.inf)
-    found = np.zeros(shape, dtype=bool)
-    for degrees in rolls_deg:  # a handful of rolls, each vectorised over all paths
+    closing = base_closing.reshape(-1, 3).copy()
+    rolls = np.zeros(closing.shape[0])
+    low = np.full(closing.shape[0], np.inf)
+    high = np.full(closing.shape[0], -np.inf)
+    base = base_closing.reshape(-1, 3)
+    approach_flat = np.broadcast_to(approach, base_closing.shape).reshape(-1, 3)
+    centre_flat = np.broadcast_to(centre_z, shape).reshape(-1)
+    todo = np.arange(len(base))  # paths without a working roll yet: each roll tries only these
+    for degrees in rolls_deg:
+        if not len(todo):
+            break
         angle = math.radians(degrees)
-        rolled = math.cos(angle) * base_closing + math.sin(angle) * cross(approach, base_closing)
+        along, turned = approach_flat[todo], base[todo]
+        rolled = math.cos(angle) * turned + math.sin(angle) * cross(along, turned)
         roll_low, roll_high = table_depth_limits(
-            lowest_gripper_offset(gripper, 2.0 * config.object_clearance, rolled, approach),
-            approach[..., 2],
-            centre_z,
+            lowest_gripper_offset(gripper, 2.0 * config.object_clearance, rolled, along),
+            along[:, 2],
+            centre_flat[todo],
             floor=floor,
             radius=radius,
         )
         roll_low, roll_high = np.maximum(roll_low, s_min), np.minimum(roll_high, s_max)
-        newly = (roll_low <= roll_high) & ~found
-        closing[newly], rolls[newly] = rolled[newly], angle
-        low[newly], high[newly] = roll_low[newly], roll_high[newly]
-        found |= newly
+        works = roll_low <= roll_high
+        done = todo[works]
+        closing[done], rolls[done] = rolled[works], angle
+        low[done], high[done] = roll_low[works], roll_high[works]
+        todo = todo[~works]
+    closing, rolls = closing.reshape(base_closing.shape), rolls.reshape(shape)
+    low, high = low.reshape(shape), high.reshape(shape)
     return closing, rolls, low, high
 
 
@@ -141,24 +151,8 @@ def grip_at(
     return first_gap > 0, width, finger_limit - tip_clearance
 
 
-def object_checks(
-    points: np.ndarray,
-    voxel_size: float,
-    candidates: np.ndarray,
-    approach: np.ndarray,
-    closing: np.ndarray,
-    scores: np.ndarray,
-    depth_low: np.ndarray,
-    depth_high: np.ndarray,
-    reasons: np.ndarray,
-    depths: np.ndarray,
-    widths: np.ndarray,
-    gripper: GripperSpec,
-    config: PlannerConfig,
-    floor: float,
-    radius: float,
-) -> None:
-    """Depth, width, table and object-collision checks, lowest-scoring feasible paths first.
+class ObjectChecks:
+    """Depth, width, table and object-collision checks of a plan's paths, in score order.
 
     In the grasp frame of a path centred on the candidate, with the fingertips ``s`` beyond the
     candidate along the approach (``s`` within the table's range and the configured depths):
@@ -174,111 +168,181 @@ def object_checks(
       ``max_opening / 4`` of the candidate (not grazing it), unless the table stops them; for
       a candidate lying low, a descending grasp reaches to ``table_seat`` of the table.
 
-    The deepest such ``s`` is kept. Updates ``reasons``, ``depths`` and ``widths`` in place;
-    paths ranked below a block that has a passing path keep ``NOT_CHECKED``.
+    The deepest such ``s`` is kept. Paths are checked in blocks (growing, per candidate),
+    lowest score first; a path not reached keeps ``NOT_CHECKED``. The checks update the
+    fans' ``reasons``, ``depths`` and ``widths`` in place.
+
+    Args:
+        samples: The object on its grid (its voxel points are what the gripper must miss).
+        centres: (m, 3) the candidates.
+        scores: (m, N) the paths' scores.
+        fans: The paths, after the table filter (``FEASIBLE`` marks those to check).
+        gripper: Gripper geometry.
+        config: Planner settings.
+        table_z: Height of the table plane.
     """
-    clearance = config.object_clearance
-    fd = gripper.finger_depth
-    low = np.maximum(depth_low, config.min_depth_fraction * fd)
-    high = np.minimum(depth_high, config.max_depth_fraction * fd)
-    order = np.argsort(np.where(reasons == FEASIBLE, scores, np.inf), axis=1, kind="stable")
-    n_open = (reasons == FEASIBLE).sum(axis=1)
-    reasons[reasons == FEASIBLE] = NOT_CHECKED
-    seat_radius = gripper.max_opening / 4.0  # the snapping radius: the part near the candidate
-    # |y| bins one voxel wide (the spacing of the voxel means), as far as a finger could reach.
-    bin_size = voxel_size
-    gap_bins = max(1, math.ceil((gripper.finger_thickness + 2 * clearance) / bin_size))
-    n_bins = math.ceil((gripper.max_opening / 2 + gripper.finger_thickness) / bin_size) + gap_bins
-    for k in range(len(candidates)):  # candidates, then blocks of paths, each block vectorised
-        relative_t = np.ascontiguousarray((points - candidates[k]).T, dtype=np.float32)
-        height = candidates[k, 2] - floor
-        begin, block = 0, config.check_block
-        while begin < n_open[k]:
-            # Blocks grow: the best-ranked paths often pass, and small blocks cost less.
-            paths = order[k, begin : min(begin + block, int(n_open[k]))]
-            begin, block = begin + len(paths), 2 * block
-            y_axis, z_axis = closing[k, paths], approach[paths]
-            frames = np.stack([cross(y_axis, z_axis), y_axis, z_axis], axis=1)  # (P, 3, 3)
-            # One product puts every point in every path's frame: (P, 3, n).
-            local = np.matmul(frames.astype(np.float32), relative_t)
-            x, y = np.abs(local[:, 0]), np.abs(local[:, 1])
-            footprint = (x <= gripper.palm_thickness / 2 + clearance) & (
-                y <= gripper.palm_width / 2 + clearance
+
+    def __init__(
+        self,
+        samples: ObjectSamples,
+        centres: np.ndarray,
+        scores: np.ndarray,
+        fans: PathFans,
+        gripper: GripperSpec,
+        config: PlannerConfig,
+        table_z: float,
+    ) -> None:
+        self.samples, self.centres, self.scores, self.fans = samples, centres, scores, fans
+        self.gripper, self.config = gripper, config
+        self.floor = table_z + config.table_clearance
+        fd = gripper.finger_depth
+        open_paths = fans.reasons == FEASIBLE
+        self.low = np.maximum(fans.depth_low, config.min_depth_fraction * fd)
+        self.high = np.minimum(fans.depth_high, config.max_depth_fraction * fd)
+        self.order = np.argsort(np.where(open_paths, scores, np.inf), axis=1, kind="stable")
+        self.n_open = open_paths.sum(axis=1)
+        fans.reasons[open_paths] = NOT_CHECKED
+        self.begin = np.zeros(len(centres), dtype=np.int64)
+        self.block = np.full(len(centres), config.check_block, dtype=np.int64)
+        clearance = config.object_clearance
+        # |y| bins one voxel wide (the spacing of the voxel means), as far as a finger reaches.
+        self.bin_size = samples.voxel_size
+        self.gap_bins = max(
+            1, math.ceil((gripper.finger_thickness + 2 * clearance) / self.bin_size)
+        )
+        self.n_bins = (
+            math.ceil((gripper.max_opening / 2 + gripper.finger_thickness) / self.bin_size)
+            + self.gap_bins
+        )
+        self._relative_cache: dict[int, np.ndarray] = {}
+
+    def next_score(self, candidate: int) -> float:
+        """Score of the candidate's best path not checked yet (inf: none left)."""
+        k = candidate
+        if self.begin[k] >= self.n_open[k]:
+            return math.inf
+        return float(self.scores[k, self.order[k, self.begin[k]]])
+
+    def settle(self, every_candidate: bool = False) -> None:
+        """Check blocks until no unchecked path scores below the best passing one: the lowest
+        passing path is then the one checking every path would find. With
+        ``every_candidate``, each candidate is checked up to its own first pass (so that each
+        has its best path, for a viewer that shows them all)."""
+        m = len(self.centres)
+        while True:
+            feasible = self.fans.reasons == FEASIBLE
+            if every_candidate:
+                waiting = [k for k in range(m) if not feasible[k].any()]
+                nexts = [(self.next_score(k), k) for k in waiting]
+                nexts = [(score, k) for score, k in nexts if math.isfinite(score)]
+                if not nexts:
+                    return
+                self.check_block(min(nexts)[1])
+                continue
+            best = float(self.scores[feasible].min()) if feasible.any() else math.inf
+            score, k = min((self.next_score(k), k) for k in range(m))
+            if not score < best:
+                return
+            self.check_block(k)
+
+    def _relative(self, k: int) -> np.ndarray:
+        """(3, c) float32 voxel points relative to candidate ``k``."""
+        if k not in self._relative_cache:
+            self._relative_cache[k] = np.ascontiguousarray(
+                (self.samples.voxel_points - self.centres[k]).T, dtype=np.float32
             )
-            path_of, point_of = np.nonzero(footprint)  # sorted by path
-            counts = np.bincount(path_of, minlength=len(paths))
-            pairs = PathPoints(
-                path=path_of,
-                x=x[path_of, point_of],
-                y=y[path_of, point_of],
-                z=local[:, 2][path_of, point_of],
-                starts=np.concatenate([[0], np.cumsum(counts)[:-1]]),
-                nonempty=counts > 0,
-            )
-            in_slab = pairs.x <= gripper.finger_width / 2 + clearance
-            bins = np.minimum((pairs.y * (1.0 / bin_size)).astype(np.int64), n_bins - 1)
-            palm_limit = pairs.reduce(np.minimum, pairs.z, np.inf) + fd - clearance
-            s = np.minimum(high[k, paths], palm_limit)
-            grip = (
-                pairs,
-                in_slab,
-                bins,
-                n_bins,
-                bin_size,
-                gap_bins,
-                gripper,
-                clearance,
-                config.tip_clearance,
-            )
+        return self._relative_cache[k]
+
+    def check_block(self, candidate: int) -> None:
+        """Check the next block of ``candidate``'s paths (blocks double: the best-ranked paths
+        often pass, and small blocks cost less)."""
+        k, fans, gripper, config = candidate, self.fans, self.gripper, self.config
+        clearance, fd = config.object_clearance, gripper.finger_depth
+        seat_radius = gripper.max_opening / 4.0  # the snapping radius: the part near the candidate
+        height = self.centres[k, 2] - self.floor
+        begin = int(self.begin[k])
+        paths = self.order[k, begin : min(begin + int(self.block[k]), int(self.n_open[k]))]
+        self.begin[k], self.block[k] = begin + len(paths), 2 * self.block[k]
+        y_axis, z_axis = fans.closing[k, paths], fans.approach[paths]
+        frames = np.stack([cross(y_axis, z_axis), y_axis, z_axis], axis=1)  # (P, 3, 3)
+        # One product puts every point in every path's frame: (P, 3, n).
+        local = np.matmul(frames.astype(np.float32), self._relative(k))
+        x, y = np.abs(local[:, 0]), np.abs(local[:, 1])
+        footprint = (x <= gripper.palm_thickness / 2 + clearance) & (
+            y <= gripper.palm_width / 2 + clearance
+        )
+        path_of, point_of = np.nonzero(footprint)  # sorted by path
+        counts = np.bincount(path_of, minlength=len(paths))
+        pairs = PathPoints(
+            path=path_of,
+            x=x[path_of, point_of],
+            y=y[path_of, point_of],
+            z=local[:, 2][path_of, point_of],
+            starts=np.concatenate([[0], np.cumsum(counts)[:-1]]),
+            nonempty=counts > 0,
+        )
+        in_slab = pairs.x <= gripper.finger_width / 2 + clearance
+        bins = np.minimum((pairs.y * (1.0 / self.bin_size)).astype(np.int64), self.n_bins - 1)
+        palm_limit = pairs.reduce(np.minimum, pairs.z, np.inf) + fd - clearance
+        s = np.minimum(self.high[k, paths], palm_limit)
+        grip = (
+            pairs,
+            in_slab,
+            bins,
+            self.n_bins,
+            self.bin_size,
+            self.gap_bins,
+            gripper,
+            clearance,
+            config.tip_clearance,
+        )
+        gripped, width, finger_limit = grip_at(s, *grip)
+        # Stop short of what the fingers would meet, and of the table at this opening.
+        table_high = table_depth_limits(
+            lowest_gripper_offset(gripper, width, y_axis, z_axis),
+            z_axis[:, 2],
+            self.centres[k, 2],
+            floor=self.floor,
+            radius=gripper.approach_distance,
+        )[1]
+        s_back = np.minimum(finger_limit, table_high)
+        backs_off = s_back < s
+        if backs_off.any():
+            s = np.where(backs_off, s_back, s)
             gripped, width, finger_limit = grip_at(s, *grip)
-            # Stop short of what the fingers would meet, and of the table at this opening.
-            table_high = table_depth_limits(
-                lowest_gripper_offset(gripper, width, y_axis, z_axis),
-                z_axis[:, 2],
-                candidates[k, 2],
-                floor=floor,
-                radius=radius,
-            )[1]
-            s_back = np.minimum(finger_limit, table_high)
-            backs_off = s_back < s
-            if backs_off.any():
-                s = np.where(backs_off, s_back, s)
-                gripped, width, finger_limit = grip_at(s, *grip)
-            table_low, table_high = table_depth_limits(
-                lowest_gripper_offset(gripper, width, y_axis, z_axis),
-                z_axis[:, 2],
-                candidates[k, 2],
-                floor=floor,
-                radius=radius,
-            )
-            fits = width <= gripper.max_opening
-            # Seated: the fingertips pass the far side of the part near the candidate, unless
-            # the table or the depth limit stops them first.
-            near = (
-                in_slab
-                & (2.0 * pairs.y <= width[pairs.path])
-                & (pairs.x**2 + pairs.y**2 + pairs.z**2 <= seat_radius**2)
-            )
-            far_side = np.maximum(pairs.reduce(np.maximum, np.where(near, pairs.z, 0.0), 0.0), 0.0)
-            reachable = np.minimum(high[k, paths], table_high)
-            seated = s >= np.minimum(far_side, reachable) - SEAT_TOLERANCE
-            # A part lying low may reach down to the table unseen (a camera sees its top):
-            # a descending grasp must bring the fingertips within table_seat of the table.
-            if height <= fd / 2:
-                descent = np.maximum(-z_axis[:, 2], 0.0)
-                seated &= (descent <= 0.0) | (s * descent >= height - config.table_seat)
-            deep_enough = s >= np.maximum(low[k, paths], table_low)
-            off_table = s <= table_high + 1e-6
-            passed = gripped & fits & deep_enough & seated & off_table & (finger_limit >= s)
-            # The first check that fails names the path: the table, the palm or fingers pushing
-            # the grasp too shallow, nothing to close on, too wide, or fingertips grazing.
-            reason = np.where(seated, HITS_OBJECT, TOO_SHALLOW)
-            reason = np.where(fits, reason, PART_TOO_WIDE)
-            reason = np.where(gripped, reason, NOTHING_BETWEEN_PADS)
-            reason = np.where(deep_enough, reason, HITS_OBJECT)
-            reason = np.where(off_table, reason, GRIPPER_HITS_TABLE)
-            reasons[k, paths] = np.where(passed, FEASIBLE, reason)
-            depths[k, paths] = np.where(passed, s, np.nan)
-            widths[k, paths] = np.where(passed, width, np.nan)
-            if passed.any():
-                break
+        table_low, table_high = table_depth_limits(
+            lowest_gripper_offset(gripper, width, y_axis, z_axis),
+            z_axis[:, 2],
+            self.centres[k, 2],
+            floor=self.floor,
+            radius=gripper.approach_distance,
+        )
+        fits = width <= gripper.max_opening
+        # Seated: the fingertips pass the far side of the part near the candidate, unless
+        # the table or the depth limit stops them first.
+        near = (
+            in_slab
+            & (2.0 * pairs.y <= width[pairs.path])
+            & (pairs.x**2 + pairs.y**2 + pairs.z**2 <= seat_radius**2)
+        )
+        far_side = np.maximum(pairs.reduce(np.maximum, np.where(near, pairs.z, 0.0), 0.0), 0.0)
+        reachable = np.minimum(self.high[k, paths], table_high)
+        seated = s >= np.minimum(far_side, reachable) - SEAT_TOLERANCE
+        # A part lying low may reach down to the table unseen (a camera sees its top):
+        # a descending grasp must bring the fingertips within table_seat of the table.
+        if height <= fd / 2:
+            descent = np.maximum(-z_axis[:, 2], 0.0)
+            seated &= (descent <= 0.0) | (s * descent >= height - config.table_seat)
+        deep_enough = s >= np.maximum(self.low[k, paths], table_low)
+        off_table = s <= table_high + 1e-6
+        passed = gripped & fits & deep_enough & seated & off_table & (finger_limit >= s)
+        # The first check that fails names the path: the table, the palm or fingers pushing
+        # the grasp too shallow, nothing to close on, too wide, or fingertips grazing.
+        reason = np.where(seated, HITS_OBJECT, TOO_SHALLOW)
+        reason = np.where(fits, reason, PART_TOO_WIDE)
+        reason = np.where(gripped, reason, NOTHING_BETWEEN_PADS)
+        reason = np.where(deep_enough, reason, HITS_OBJECT)
+        reason = np.where(off_table, reason, GRIPPER_HITS_TABLE)
+        fans.reasons[k, paths] = np.where(passed, FEASIBLE, reason)
+        fans.depths[k, paths] = np.where(passed, s, np.nan)
+        fans.widths[k, paths] = np.where(passed, width, np.nan)

@@ -1,52 +1,7 @@
-"""Graspable points → one 6-DOF grasp, by the paper's Section IV (and an improved variant).
+"""Graspable points → one 6-DOF grasp: :func:`plan_grasp`, the paper's Section IV and the
+improved method, stage by stage (each timed, each result kept in :class:`GraspPlan`).
 
-Stages (each timed, each result kept in :class:`GraspPlan` for the studio to draw):
-
-1. **Clusters.** K-means splits the graspable points into ``m`` clusters; each centroid is a
-   grasp candidate. Size rule: ``m = ceil(L / (max_opening / 2))`` clipped to
-   ``[1, max_clusters]``, where ``L`` is the graspable part's extent along its main axis
-   (5th–95th percentile): one candidate per half opening, so neighbouring candidates are
-   less than one opening apart along the part and a part the gripper spans gets one.
-2. **Fans.** A Fibonacci sphere of ``n_paths`` points of radius ``approach_distance`` around
-   each candidate; each path runs from a sphere point straight to the centre.
-3. **Table filter.** A path is dropped when its start point is below the table, or when the
-   gripper's boxes (two fingers, palm) reach below the table at the grasp pose or at the
-   start pose. Heights vary linearly along a straight approach, so checking both ends covers
-   the whole approach.
-4. **Main axis.** PCA (largest-variance direction) of the whole graspable part, as the paper
-   does (``axis_source="part"``); the improved method takes each candidate's own cluster
-   when it is elongated, else the part, else the object around the candidate, else the whole
-   object (``"local"``: a curved handle's direction at the grasp point is its local one, and
-   a dozen predicted points on a knife's handle have no direction of their own).
-5. **Score.** ``score = 2 (π − a)/π · Σᵢ min(1, 1/(dᵢ² + ε))`` with ``a`` ∈ [0, π/2] the
-   angle between path and main axis and ``dᵢ`` the distance from object point ``i`` to the
-   path segment, **in voxels of the object's 32³ grid** (metres / voxel size). The paper
-   scores in its normalised 32³ frame: with ε = 0.01 the term saturates at 1 for points within
-   about one voxel of the path and falls off as 1/d² beyond, whereas in metres every point of
-   a 10 cm object would sit at d ≪ 1 m and the sum would merely count points. For speed the
-   sum runs over the mean object point of each occupied cell of 2×2×2 voxels, weighted by how
-   many points fell in it (``score_cell_voxels``; None sums over every point). Only paths
-   that survive the table filter are scored (the others keep NaN).
-6. **Selection.** Within a candidate the lowest-scoring path that passes every check wins;
-   among candidates the one whose winner has the lowest score (the most free space around
-   it). The grasp: approach along the path, fingers closing across the main axis
-   (closing ∥ axis × approach), the candidate between the finger pads.
-
-``method="paper"`` is the paper's procedure: fixed roll (closing ⟂ axis), the candidate
-midway along the finger pads (or as deep as the table lets the fingertips go), full opening,
-table filter only. ``method="improved"`` adds, per path: candidates snapped onto the part;
-the roll about the approach axis nearest to "closing ⟂ axis" (within ``max_roll_deg``) that
-keeps the gripper off the table (the paper rolled by hand); a grasp as deep as the object
-and table allow; an opening fitted to the part between the pads (rejecting parts wider than
-the gripper); no object point in the fingers' or palm's way at the grasp pose or along the
-approach; and a seated grasp (fingertips past the part, not grazing it). Object checks run
-on the lowest-scoring table-feasible paths first, in growing blocks, and stop at the first
-block with a pass: the chosen path is the same as checking every path. Last, before a grasp is
-chosen, the improved method puts it to the clearance check
-(:mod:`~grasp_studio.planner.clearance`: the open gripper's boxes against the object's voxels
-at the grasp and along the approach, and the width between the pads); a grasp that fails is
-dropped with its reason (``GraspPlan.dropped``) and the next one is chosen, checking further
-blocks of its candidate's paths where needed (``clearance_check``, ``max_dropped``).
+The rules, and what the improved method adds, are in ``docs/planner.md``.
 """
 
 from __future__ import annotations
@@ -54,7 +9,6 @@ from __future__ import annotations
 import functools
 import math
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -66,13 +20,15 @@ from grasp_studio.planner.clusters import cluster_count, cluster_points, snap_to
 from grasp_studio.planner.config import PlannerConfig
 from grasp_studio.planner.geometry import (
     closing_directions,
+    column_mean,
     fibonacci_sphere,
     local_axes,
     part_extent,
     principal_axis,
     voxel_means,
 )
-from grasp_studio.planner.improved import choose_rolls, object_checks
+from grasp_studio.planner.improved import ObjectChecks, choose_rolls
+from grasp_studio.planner.paths import ObjectSamples, PathFans
 from grasp_studio.planner.reasons import (
     FEASIBLE,
     GRIPPER_HITS_TABLE,
@@ -114,41 +70,10 @@ def plan_grasp(
             checks (``reason="no_feasible_path"``).
         GraspStudioError: malformed points, non-finite table height, bad settings.
     """
-    # The arrays are small (thousands × 256): a multi-threaded BLAS spends far longer waking
-    # its threads than computing (8 ms vs 0.4 ms per product measured on the 2-core machine).
+    # The arrays are small (thousands × 256): a multi-threaded BLAS spends longer waking its
+    # threads than computing.
     with _blas_controller().limit(limits=1, user_api="blas"):
         return _plan_grasp(object_points, graspable_points, table_z, gripper, config, seed)
-
-
-@dataclass(frozen=True)
-class _Samples:
-    """The object resampled on its 32³ grid: per-voxel means, and the points the score sums."""
-
-    voxel_size: float
-    voxel_points: np.ndarray
-    score_points: np.ndarray
-    score_weights: np.ndarray
-
-
-@dataclass
-class _Paths:
-    """The fans of approach paths (m candidates × N paths) and what the checks found."""
-
-    outward: np.ndarray
-    start_points: np.ndarray
-    angles: np.ndarray
-    reasons: np.ndarray
-    closing: np.ndarray
-    rolls: np.ndarray
-    depth_low: np.ndarray
-    depth_high: np.ndarray
-    depths: np.ndarray
-    widths: np.ndarray
-
-    @property
-    def approach(self) -> np.ndarray:
-        """(N, 3) directions of travel, start → candidate."""
-        return -self.outward
 
 
 def _plan_grasp(
@@ -180,19 +105,19 @@ def _plan_grasp(
         centres,
         paths.outward,
         paths.angles,
-        paths.reasons == FEASIBLE,
+        paths.feasible,
         length=gripper.approach_distance,
         unit=samples.voxel_size if config.distance_unit == "voxel" else 1.0,
         epsilon=config.epsilon,
     )
     tick = _lap(timings, "score_ms", tick)
+    checks = None
     if config.method == "improved":
-        _check_objects(centres, scores, paths, samples, gripper, config, table_z)
+        checks = ObjectChecks(samples, centres, scores, paths, gripper, config, table_z)
+        checks.settle(config.check_every_candidate)
         tick = _lap(timings, "object_check_ms", tick)
-    if config.method == "improved" and config.clearance_check:
-        best_paths, best_scores, chosen, dropped = _select_clear(
-            centres, scores, paths, samples, gripper, config, table_z
-        )
+    if checks is not None and config.clearance_check:
+        best_paths, best_scores, chosen, dropped = _select_clear(checks)
         tick = _lap(timings, "clearance_ms", tick)
     else:
         best_paths, best_scores, chosen = _select(scores, paths.reasons)
@@ -208,27 +133,16 @@ def _plan_grasp(
         graspable_points=graspable,
         table_z=float(table_z),
         method=config.method,
-        voxel_size=samples.voxel_size,
-        score_points=samples.score_points,
-        voxel_points=samples.voxel_points,
-        score_weights=samples.score_weights,
+        samples=samples,
         cluster_labels=labels,
         kmeans_centroids=centroids,
         centroids=centres,
         part_axis=part_axis,
-        part_centre=graspable.mean(axis=0),
+        part_centre=column_mean(graspable),
         candidate_axes=axes,
         axis_sources=axis_sources,
-        approach_directions=paths.approach,
-        start_points=paths.start_points,
-        angles=paths.angles,
+        paths=paths,
         scores=scores,
-        feasible=paths.reasons == FEASIBLE,
-        reasons=paths.reasons,
-        closing_directions=np.ascontiguousarray(paths.closing),
-        rolls=paths.rolls,
-        depths=paths.depths,
-        widths=paths.widths,
         best_paths=best_paths,
         best_scores=best_scores,
         chosen_candidate=chosen,
@@ -262,7 +176,7 @@ def _check_inputs(
     return object_points, graspable
 
 
-def _sample_object(object_points: np.ndarray, config: PlannerConfig) -> _Samples:
+def _sample_object(object_points: np.ndarray, config: PlannerConfig) -> ObjectSamples:
     """Distance unit and point sets: a voxel of the grid the voxelizer fits to these points.
 
     The object checks use the object's mean point per voxel; the score sums over coarser
@@ -277,7 +191,7 @@ def _sample_object(object_points: np.ndarray, config: PlannerConfig) -> _Samples
         )
     else:
         score_points, score_weights = object_points, np.ones(len(object_points))
-    return _Samples(voxel_size, voxel_points, score_points, score_weights)
+    return ObjectSamples(voxel_size, voxel_points, score_points, score_weights)
 
 
 def _cluster(
@@ -286,7 +200,7 @@ def _cluster(
     gripper: GripperSpec,
     config: PlannerConfig,
     seed: int,
-    samples: _Samples,
+    samples: ObjectSamples,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """K-means of the graspable part: (labels, centroids, candidates, snapped or not)."""
     if config.n_clusters is None:
@@ -308,7 +222,7 @@ def _candidate_axes(
     labels: np.ndarray,
     candidates: np.ndarray,
     part_axis: np.ndarray,
-    samples: _Samples,
+    samples: ObjectSamples,
     gripper: GripperSpec,
     config: PlannerConfig,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -333,7 +247,7 @@ def _table_filter(
     table_z: float,
     gripper: GripperSpec,
     config: PlannerConfig,
-) -> _Paths:
+) -> PathFans:
     """Fans of paths around each candidate, each given a closing direction and depth range.
 
     The table filter runs first: the paper scores only the remaining paths. The paper's
@@ -372,8 +286,8 @@ def _table_filter(
         )
         reasons[(reasons == FEASIBLE) & (low > high)] = GRIPPER_HITS_TABLE
         depths = np.full(shape, np.nan)
-    return _Paths(
-        outward=outward,
+    return PathFans(
+        approach=approach,
         start_points=start_points,
         angles=path_angles(outward, axes),
         reasons=reasons,
@@ -383,38 +297,6 @@ def _table_filter(
         depth_high=high,
         depths=depths,
         widths=widths,
-    )
-
-
-def _check_objects(
-    centres: np.ndarray,
-    scores: np.ndarray,
-    paths: _Paths,
-    samples: _Samples,
-    gripper: GripperSpec,
-    config: PlannerConfig,
-    table_z: float,
-    candidates: slice = slice(None),
-) -> None:
-    """The improved method's object checks (:func:`object_checks`) on the ``candidates`` rows,
-    in place: a slice gives views, so the checks update the plan's reasons, depths and widths."""
-    k = candidates
-    object_checks(
-        samples.voxel_points,
-        samples.voxel_size,
-        centres[k],
-        paths.approach,
-        paths.closing[k],
-        scores[k],
-        paths.depth_low[k],
-        paths.depth_high[k],
-        paths.reasons[k],
-        paths.depths[k],
-        paths.widths[k],
-        gripper,
-        config,
-        table_z + config.table_clearance,
-        gripper.approach_distance,
     )
 
 
@@ -442,21 +324,13 @@ def _select(scores: np.ndarray, reasons: np.ndarray) -> tuple[np.ndarray, np.nda
     return best_paths, np.where(best_paths >= 0, best_scores, np.nan), chosen
 
 
-def _select_clear(
-    centres: np.ndarray,
-    scores: np.ndarray,
-    paths: _Paths,
-    samples: _Samples,
-    gripper: GripperSpec,
-    config: PlannerConfig,
-    table_z: float,
-) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+def _select_clear(checks: ObjectChecks) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
     """:func:`_select`, each choice first put to the clearance check.
 
-    A path that fails it is dropped (its reason code replaces ``feasible``) and the choice
-    repeats; a candidate left without a passing path has its unchecked paths checked
-    (:func:`object_checks`, next blocks) before the choice repeats. After
-    ``config.max_dropped`` drops the plan gives up.
+    A path that fails it is dropped (its reason code replaces ``feasible``), the object checks
+    go on where a dropped path leaves unchecked paths scoring lower than the next choice
+    (:meth:`ObjectChecks.settle`), and the choice repeats. After ``config.max_dropped`` drops
+    the plan gives up.
 
     Returns:
         ``(best paths, best scores, chosen candidate, dropped (k, 2) candidate and path)``.
@@ -464,33 +338,30 @@ def _select_clear(
     Raises:
         PlanningError: no path is left (``no_feasible_path``).
     """
-    reasons = paths.reasons
+    paths, reasons = checks.fans, checks.fans.reasons
     dropped: list[tuple[int, int]] = []
     while True:
-        best_paths, best_scores, chosen = _select(scores, reasons)
+        best_paths, best_scores, chosen = _select(checks.scores, reasons)
         path = int(best_paths[chosen])
         grasp = grasp_of_path(
-            centres, paths.approach, paths.closing, paths.depths, paths.widths, chosen, path
+            checks.centres, paths.approach, paths.closing, paths.depths, paths.widths, chosen, path
         )
-        reason = clearance_reason(grasp, samples.voxel_points, samples.voxel_size, gripper)
+        reason = clearance_reason(
+            grasp, checks.samples.voxel_points, checks.samples.voxel_size, checks.gripper
+        )
         if reason is None:
             return best_paths, best_scores, chosen, np.array(dropped, np.int64).reshape(-1, 2)
         reasons[chosen, path] = reason
         dropped.append((chosen, path))
-        if len(dropped) >= config.max_dropped:
+        if len(dropped) >= checks.config.max_dropped:
             reasons[reasons == FEASIBLE] = NOT_CHECKED
             continue  # _select raises, naming the dropped paths' reasons
-        row = reasons[chosen : chosen + 1]
-        if not (row == FEASIBLE).any() and (row == NOT_CHECKED).any():
-            row[row == NOT_CHECKED] = FEASIBLE
-            _check_objects(
-                centres, scores, paths, samples, gripper, config, table_z, slice(chosen, chosen + 1)
-            )
+        checks.settle(checks.config.check_every_candidate)
 
 
 @functools.lru_cache(maxsize=1)
 def _blas_controller() -> Any:
-    """The process's thread-pool controller (finding the libraries takes a few ms: do it once)."""
+    """The process's thread-pool controller (finding the libraries is slow: do it once)."""
     from threadpoolctl import ThreadpoolController
 
     return ThreadpoolController()

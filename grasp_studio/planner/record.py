@@ -15,6 +15,7 @@ from grasp_studio.errors import GraspStudioError
 from grasp_studio.files import atomic_write
 from grasp_studio.grasp import FRANKA_LIKE, Grasp, GripperSpec
 from grasp_studio.planner.config import Method, PlannerConfig
+from grasp_studio.planner.paths import ObjectSamples, PathFans
 from grasp_studio.planner.reasons import REASONS
 
 
@@ -27,9 +28,8 @@ class GraspPlan:
         graspable_points: (g, 3) points of the graspable part.
         table_z: Table height.
         method: Planner method used.
-        voxel_size: Edge of one voxel of the object's 32³ grid (m); the score's distance unit.
-        score_points: (s, 3) points the score sums over; score_weights: (s,) their counts.
-        voxel_points: (c, 3) mean object point per occupied voxel, for the object checks.
+        samples: The object on its 32³ grid (:class:`ObjectSamples`; ``voxel_size``,
+            ``voxel_points``, ``score_points``, ``score_weights`` read it).
         cluster_labels: (g,) cluster of each graspable point.
         kmeans_centroids: (m, 3) K-means centroids.
         centroids: (m, 3) the grasp candidates, centres of the path fans: the K-means
@@ -37,17 +37,10 @@ class GraspPlan:
         part_axis: (3,) main axis (PCA) of the whole graspable part; part_centre: its mean.
         candidate_axes: (m, 3) axis each candidate was scored against.
         axis_sources: (m,) where each axis came from, index into :data:`AXIS_SOURCES`.
-        approach_directions: (N, 3) unit directions of travel (start → candidate), same fan
-            for every candidate.
-        start_points: (m, N, 3) path start points on each sphere.
-        angles: (m, N) angle a ∈ [0, π/2] between path and axis.
+        paths: The fans of approach paths and what the checks found (:class:`PathFans`;
+            ``approach_directions``, ``start_points``, ``angles``, ``feasible``, ``reasons``,
+            ``closing_directions``, ``rolls``, ``depths``, ``widths`` read it).
         scores: (m, N) the paper's score of every path (also infeasible ones).
-        feasible: (m, N) paths that passed every check that ran.
-        reasons: (m, N) uint8 code into :data:`REASONS` (first failed check).
-        closing_directions: (m, N, 3) closing direction (+y) of each path's gripper.
-        rolls: (m, N) roll (rad) away from "closing ⟂ axis" (improved method; else 0).
-        depths: (m, N) how far (m) the fingertips pass beyond the candidate; NaN if unchecked.
-        widths: (m, N) opening width (m); NaN where not computed.
         best_paths: (m,) index of each candidate's chosen path, -1 if none.
         best_scores: (m,) score of that path, NaN if none.
         chosen_candidate: Index of the chosen candidate.
@@ -64,10 +57,7 @@ class GraspPlan:
     graspable_points: np.ndarray
     table_z: float
     method: Method
-    voxel_size: float
-    score_points: np.ndarray
-    score_weights: np.ndarray
-    voxel_points: np.ndarray
+    samples: ObjectSamples
     cluster_labels: np.ndarray
     kmeans_centroids: np.ndarray
     centroids: np.ndarray
@@ -75,16 +65,8 @@ class GraspPlan:
     part_centre: np.ndarray
     candidate_axes: np.ndarray
     axis_sources: np.ndarray
-    approach_directions: np.ndarray
-    start_points: np.ndarray
-    angles: np.ndarray
+    paths: PathFans
     scores: np.ndarray
-    feasible: np.ndarray
-    reasons: np.ndarray
-    closing_directions: np.ndarray
-    rolls: np.ndarray
-    depths: np.ndarray
-    widths: np.ndarray
     best_paths: np.ndarray
     best_scores: np.ndarray
     chosen_candidate: int
@@ -95,6 +77,59 @@ class GraspPlan:
     seed: int = 0
     timings: dict[str, float] = field(default_factory=dict)
     dropped: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
+
+    # The records' fields under the plan's own names (also the names in its files).
+    @property
+    def voxel_size(self) -> float:
+        return self.samples.voxel_size
+
+    @property
+    def score_points(self) -> np.ndarray:
+        return self.samples.score_points
+
+    @property
+    def score_weights(self) -> np.ndarray:
+        return self.samples.score_weights
+
+    @property
+    def voxel_points(self) -> np.ndarray:
+        return self.samples.voxel_points
+
+    @property
+    def approach_directions(self) -> np.ndarray:
+        return self.paths.approach
+
+    @property
+    def start_points(self) -> np.ndarray:
+        return self.paths.start_points
+
+    @property
+    def angles(self) -> np.ndarray:
+        return self.paths.angles
+
+    @property
+    def feasible(self) -> np.ndarray:
+        return self.paths.feasible
+
+    @property
+    def reasons(self) -> np.ndarray:
+        return self.paths.reasons
+
+    @property
+    def closing_directions(self) -> np.ndarray:
+        return self.paths.closing
+
+    @property
+    def rolls(self) -> np.ndarray:
+        return self.paths.rolls
+
+    @property
+    def depths(self) -> np.ndarray:
+        return self.paths.depths
+
+    @property
+    def widths(self) -> np.ndarray:
+        return self.paths.widths
 
     @property
     def n_candidates(self) -> int:
@@ -156,11 +191,7 @@ class GraspPlan:
         ]
 
     def _arrays(self) -> dict[str, np.ndarray]:
-        return {
-            f.name: getattr(self, f.name)
-            for f in dataclasses.fields(self)
-            if isinstance(getattr(self, f.name), np.ndarray)
-        }
+        return {name: getattr(self, name) for name in _ARRAY_DTYPES}
 
     def _meta(self) -> dict[str, Any]:
         return {
@@ -237,15 +268,36 @@ class GraspPlan:
     @classmethod
     def _build(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> GraspPlan:
         config = dict(meta["config"])
-        dropped = arrays.pop("dropped", np.zeros((0, 2)))
+        typed = {
+            name: np.asarray(array, dtype=_ARRAY_DTYPES[name]) for name, array in arrays.items()
+        }
+        dropped = typed.pop("dropped", np.zeros((0, 2), dtype=np.int64))
+        samples = ObjectSamples(
+            voxel_size=float(meta["voxel_size"]),
+            **{name: typed.pop(name) for name in ("voxel_points", "score_points", "score_weights")},
+        )
+        typed.pop("feasible")  # the reasons say it
+        reasons = typed.pop("reasons")
+        unknown = np.full(reasons.shape, np.nan)  # the depth range is not kept in files
+        paths = PathFans(
+            approach=typed.pop("approach_directions"),
+            start_points=typed.pop("start_points"),
+            angles=typed.pop("angles"),
+            reasons=reasons,
+            closing=typed.pop("closing_directions"),
+            rolls=typed.pop("rolls"),
+            depth_low=unknown,
+            depth_high=unknown.copy(),
+            depths=typed.pop("depths"),
+            widths=typed.pop("widths"),
+        )
         return cls(
-            **{
-                name: np.asarray(array, dtype=_ARRAY_DTYPES[name]) for name, array in arrays.items()
-            },
-            dropped=np.asarray(dropped, dtype=np.int64).reshape(-1, 2),
+            **typed,
+            samples=samples,
+            paths=paths,
+            dropped=dropped.reshape(-1, 2),
             table_z=float(meta["table_z"]),
             method=meta["method"],
-            voxel_size=float(meta["voxel_size"]),
             chosen_candidate=int(meta["chosen_candidate"]),
             chosen_path=int(meta["chosen_path"]),
             grasp=Grasp.from_dict(meta["grasp"]),

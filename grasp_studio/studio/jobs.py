@@ -28,7 +28,8 @@ def planner_config(clusters: int) -> Any:
     """Planner settings for the studio's cluster knob (0: the planner's size rule)."""
     from grasp_studio.planner import PlannerConfig
 
-    return PlannerConfig(n_clusters=clusters if clusters > 0 else None)
+    # Every candidate checked: the panel offers each candidate's best grasp.
+    return PlannerConfig(n_clusters=clusters if clusters > 0 else None, check_every_candidate=True)
 
 
 class CleaningCache:
