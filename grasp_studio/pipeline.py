@@ -182,18 +182,41 @@ class PipelineResult:
         return data
 
 
+@dataclass(frozen=True)
+class PipelineConfig:
+    """The chain's settings (:func:`run_pipeline`).
+
+    Attributes:
+        threshold: Probability at or above which a voxel counts as graspable.
+        planner: Planner settings.
+        gripper: Gripper geometry.
+        network_points: The network sees at most this many of the points (the density it was
+            trained on); 0: all of them.
+        best_guess_fraction: When no voxel reaches ``threshold``, plan on those within this
+            fraction of the highest probability (see :func:`select_graspable_voxels`); 0: off.
+        denoise: Cleaning before voxelizing (:mod:`grasp_studio.denoise`); None: none.
+    """
+
+    threshold: float = DEFAULT_THRESHOLD
+    planner: PlannerConfig = PlannerConfig()
+    gripper: GripperSpec = FRANKA_LIKE
+    network_points: int = DATASET_POINTS
+    best_guess_fraction: float = BEST_GUESS_FRACTION
+    denoise: DenoiseConfig | None = DenoiseConfig()
+
+    def validate(self) -> None:
+        """Raise :class:`GraspStudioError` for settings that cannot work."""
+        _require_unit_interval("threshold", self.threshold)
+        _require_unit_interval("best-guess fraction", self.best_guess_fraction)
+
+
 def run_pipeline(
     points: np.ndarray,
     predictor: GridPredictor,
     *,
     table_z: float,
-    threshold: float = DEFAULT_THRESHOLD,
-    planner: PlannerConfig = PlannerConfig(),
-    gripper: GripperSpec = FRANKA_LIKE,
+    config: PipelineConfig = PipelineConfig(),
     seed: int = 0,
-    network_points: int = DATASET_POINTS,
-    best_guess_fraction: float = BEST_GUESS_FRACTION,
-    denoise: DenoiseConfig | None = DenoiseConfig(),
     plan: bool = True,
     cleaned: DenoiseResult | None = None,
 ) -> PipelineResult:
@@ -201,26 +224,20 @@ def run_pipeline(
 
     The graspable part handed to the planner is the object points lying in voxels that are
     occupied and predicted graspable (finer than the voxel centres); when they give no grasp,
-    the planner's geometric fallback (``planner.graspable``, see
+    the planner's geometric fallback (``config.planner.graspable``, see
     :func:`~grasp_studio.planner.plan_on_voxels`).
 
     Args:
         points: (n, 3) object points in world metres.
         predictor: A loaded network.
         table_z: Height of the table the object stands on.
-        threshold: Probability at or above which a voxel counts as graspable.
-        planner: Planner settings.
-        gripper: Gripper geometry.
+        config: The chain's settings.
         seed: Planner (K-means) seed; also seeds the network's point subset.
-        network_points: The network sees at most this many of the points (the density it was
-            trained on); 0: all of them.
-        best_guess_fraction: When no voxel reaches ``threshold``, plan on those within this
-            fraction of the highest probability (see :func:`select_graspable_voxels`); 0: off.
-        denoise: Cleaning before voxelizing (:mod:`grasp_studio.denoise`); None: none.
         plan: False stops after the prediction (``plan`` and ``error`` None, ``plan_ms`` 0):
             for a caller that plans on labels of its own instead.
-        cleaned: ``denoise``'s result on these same ``points``, kept by the caller from an
-            earlier run (the studio keeps it while only knobs change); None: clean here.
+        cleaned: ``config.denoise``'s result on these same ``points``, kept by the caller
+            from an earlier run (the studio keeps it while only knobs change); None: clean
+            here.
 
     Returns:
         The result; a failed plan is reported in ``result.error``, not raised.
@@ -228,8 +245,8 @@ def run_pipeline(
     Raises:
         GraspStudioError: malformed points, or a threshold or fraction outside [0, 1].
     """
-    _require_unit_interval("threshold", threshold)
-    _require_unit_interval("best-guess fraction", best_guess_fraction)
+    config.validate()
+    threshold, denoise = config.threshold, config.denoise
     clocks = [(time.perf_counter(), time.process_time())]
     if denoise is None:
         cleaned = None
@@ -239,7 +256,7 @@ def run_pipeline(
         points = cleaned.points
     clocks.append((time.perf_counter(), time.process_time()))
     grid = voxelize_points(points)
-    network_grid = network_input_grid(points, grid, max_points=network_points, seed=seed)
+    network_grid = network_input_grid(points, grid, max_points=config.network_points, seed=seed)
     clocks.append((time.perf_counter(), time.process_time()))
     network_probabilities = predictor.predict(network_grid.occupancy)
     probabilities = (
@@ -252,7 +269,7 @@ def run_pipeline(
         probabilities,
         grid.occupancy,
         threshold=threshold,
-        best_guess_fraction=best_guess_fraction,
+        best_guess_fraction=config.best_guess_fraction,
     )
     object_points = np.asarray(points, dtype=np.float64)
     if plan:
@@ -261,8 +278,8 @@ def run_pipeline(
             grid,
             graspable_voxels,
             table_z=table_z,
-            gripper=gripper,
-            config=planner,
+            gripper=config.gripper,
+            config=config.planner,
             seed=seed,
         )
     else:

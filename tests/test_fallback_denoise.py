@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.pipeline import run_pipeline
+from grasp_studio.pipeline import PipelineConfig, run_pipeline
 from grasp_studio.planner import PlannerConfig, geometric_graspable_voxels, plan_on_voxels
 from grasp_studio.planner.fallback import run_lengths, solid_occupancy
 from grasp_studio.voxelize import sample_mesh_surface, voxelize_points
@@ -101,7 +101,7 @@ def test_five_percent_strays_plan_as_well_as_the_clean_cloud() -> None:
     around = np.array([0.0, 0.0, 0.04]) + directions * rng.uniform(0.065, 0.1, (len(directions), 1))
     noisy = np.vstack([clean, below, around])
     network = ConstantPredictor(1.0)  # everything graspable: the geometry decides
-    reference = run_pipeline(clean, network, table_z=0.0, denoise=None)  # type: ignore[arg-type]
+    reference = run_pipeline(clean, network, table_z=0.0, config=PipelineConfig(denoise=None))  # type: ignore[arg-type]
     result = run_pipeline(noisy, network, table_z=0.0)  # type: ignore[arg-type]
     assert reference.plan is not None and result.plan is not None, result.error
     assert result.denoise is not None and result.denoise.below_table == len(below)

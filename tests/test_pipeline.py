@@ -11,7 +11,12 @@ import trimesh
 
 from grasp_studio.cli import main
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.pipeline import BEST_GUESS_FLOOR, run_pipeline, select_graspable_voxels
+from grasp_studio.pipeline import (
+    BEST_GUESS_FLOOR,
+    PipelineConfig,
+    run_pipeline,
+    select_graspable_voxels,
+)
 from grasp_studio.planner import GraspPlan, PlannerConfig
 from grasp_studio.resources import checkpoints_dir, sample_objects_dir
 from grasp_studio.voxelize import sample_mesh_surface, voxelize_points
@@ -53,7 +58,9 @@ def test_pipeline_hands_the_predicted_part_to_the_planner(mug_points) -> None:
     predictor = HandlePredictor(cut=0.05, points=mug_points)
     # All points to the network: the exact hand-off (a subset blurs the cut by a voxel).
     # No cleaning either: these are the points the planner must see.
-    result = run_pipeline(mug_points, predictor, table_z=0.0, network_points=0, denoise=None)  # type: ignore[arg-type]
+    result = run_pipeline(
+        mug_points, predictor, table_z=0.0, config=PipelineConfig(network_points=0, denoise=None)
+    )  # type: ignore[arg-type]
     assert result.error is None and result.plan is not None
     for timings in (result.timings, result.cpu_timings):
         assert set(timings) == {"denoise_ms", "voxelize_ms", "predict_ms", "plan_ms", "total_ms"}
@@ -82,7 +89,9 @@ def test_network_sees_a_dataset_density_subset(mug_points) -> None:
     assert len(result.network_grid.point_index) == 2048 < len(mug_points)
     assert result.network_grid.occupancy.sum() < result.grid.occupancy.sum()
     assert result.summary()["n_network_voxels"] == int(result.network_grid.occupancy.sum())
-    whole = run_pipeline(mug_points, predictor, table_z=0.0, network_points=0)  # type: ignore[arg-type]
+    whole = run_pipeline(
+        mug_points, predictor, table_z=0.0, config=PipelineConfig(network_points=0)
+    )  # type: ignore[arg-type]
     assert np.array_equal(whole.network_grid.occupancy, whole.grid.occupancy)
 
 
@@ -91,7 +100,9 @@ LEARNED_ONLY = PlannerConfig(graspable="learned")
 
 def test_pipeline_reports_planning_failure_instead_of_raising(mug_points) -> None:
     nothing = HandlePredictor(cut=1.0, points=mug_points)
-    result = run_pipeline(mug_points, nothing, table_z=0.0, planner=LEARNED_ONLY)  # type: ignore[arg-type]
+    result = run_pipeline(
+        mug_points, nothing, table_z=0.0, config=PipelineConfig(planner=LEARNED_ONLY)
+    )  # type: ignore[arg-type]
     assert result.plan is None and result.grasp is None
     assert result.error is not None and result.error.reason == "no_graspable"
     assert result.summary()["error"]["reason"] == "no_graspable"
@@ -121,7 +132,7 @@ def test_best_guess_when_nothing_reaches_the_threshold() -> None:
 
 def test_pipeline_plans_on_a_best_guess_and_says_so(mug_points) -> None:
     unsure = HandlePredictor(cut=0.05, points=mug_points, probability=0.3)
-    result = run_pipeline(mug_points, unsure, table_z=0.0, network_points=0)  # type: ignore[arg-type]
+    result = run_pipeline(mug_points, unsure, table_z=0.0, config=PipelineConfig(network_points=0))  # type: ignore[arg-type]
     assert result.best_guess and result.cut == pytest.approx(0.15)
     assert result.plan is not None and result.grasp.position[0] > 0.04  # still the handle
     assert result.summary()["best_guess"] is True
@@ -129,8 +140,7 @@ def test_pipeline_plans_on_a_best_guess_and_says_so(mug_points) -> None:
         mug_points,
         unsure,  # type: ignore[arg-type]
         table_z=0.0,
-        best_guess_fraction=0.0,
-        planner=LEARNED_ONLY,
+        config=PipelineConfig(planner=LEARNED_ONLY, best_guess_fraction=0.0),
     )
     assert strict.error is not None and strict.error.reason == "no_graspable"
     assert not strict.best_guess
@@ -141,7 +151,7 @@ def test_pipeline_rejects_bad_input(mug_points) -> None:
     with pytest.raises(GraspStudioError):
         run_pipeline(np.full((5, 3), np.nan), predictor, table_z=0.0)  # type: ignore[arg-type]
     with pytest.raises(GraspStudioError):
-        run_pipeline(mug_points, predictor, table_z=0.0, threshold=1.5)  # type: ignore[arg-type]
+        run_pipeline(mug_points, predictor, table_z=0.0, config=PipelineConfig(threshold=1.5))  # type: ignore[arg-type]
 
 
 @needs_checkpoint
@@ -254,7 +264,12 @@ def test_no_learned_part_falls_back_to_geometry_and_says_so(mug_points) -> None:
     assert summary["graspable_source"] == "fallback"
     assert summary["learned_error"]["reason"] == "no_graspable"
     # The paper's planner plans on the learned part only, as the paper does.
-    paper = run_pipeline(mug_points, nothing, table_z=0.0, planner=PlannerConfig(method="paper"))  # type: ignore[arg-type]
+    paper = run_pipeline(
+        mug_points,
+        nothing,
+        table_z=0.0,
+        config=PipelineConfig(planner=PlannerConfig(method="paper")),
+    )  # type: ignore[arg-type]
     assert paper.error is not None and paper.graspable_source == "learned"
 
 
@@ -264,7 +279,7 @@ def test_geometry_only_ignores_the_network(mug_points) -> None:
         mug_points,
         handle,  # type: ignore[arg-type]
         table_z=0.0,
-        planner=PlannerConfig(graspable="geometry"),
+        config=PipelineConfig(planner=PlannerConfig(graspable="geometry")),
     )
     assert geometry.plan is not None and geometry.graspable_source == "geometry"
     assert not np.array_equal(geometry.graspable_voxels, geometry.learned_voxels)

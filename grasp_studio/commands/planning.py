@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import statistics
 import sys
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import tyro
 
@@ -78,7 +80,8 @@ def plan(
     table_z: float = 0.0,
     threshold: float = 0.5,
     method: Literal["paper", "improved"] = "improved",
-    graspable: Literal["learned", "learned+fallback", "geometry"] | None = None,
+    graspable: Literal["auto", "learned", "learned+fallback", "geometry"] = "auto",
+    no_denoise: bool = False,
     n_points: int = 20_000,
     seed: int = 0,
     tta: bool = False,
@@ -98,8 +101,10 @@ def plan(
         threshold: Probability at or above which a voxel counts as graspable.
         method: Planner: the paper's procedure or the improved one.
         graspable: What the planner plans on: learned (the network's part), learned+fallback
-            (geometry when the learned part gives no grasp) or geometry (default: by method,
+            (geometry when the learned part gives no grasp), geometry, or auto (by method:
             paper learned, improved learned+fallback).
+        no_denoise: Plan on the cloud as it is (no table crop, stray removal or surface
+            projection).
         n_points: Points sampled from a mesh (a point cloud is subsampled to at most this).
         seed: Sampling and K-means seed.
         tta: Test-time augmentation: average the network over the 8 top-view symmetries
@@ -108,7 +113,7 @@ def plan(
         json_output: Print one JSON object instead of text.
         out: Also write the whole plan (every intermediate) to this .npz file.
     """
-    from grasp_studio.pipeline import run_pipeline
+    from grasp_studio.pipeline import PipelineConfig, run_pipeline
     from grasp_studio.planner import PlannerConfig
     from grasp_studio.predict import Predictor
 
@@ -116,14 +121,11 @@ def plan(
         raise GraspStudioError(f"--n-points must be at least 1, got {n_points}")
     points = _object_points(file, n_points, seed)
     predictor = Predictor.from_checkpoint(checkpoint, device=device, test_time_augmentation=tta)
-    result = run_pipeline(
-        points,
-        predictor,
-        table_z=table_z,
-        threshold=threshold,
-        planner=PlannerConfig(method=method, graspable=graspable),
-        seed=seed,
-    )
+    planner = PlannerConfig(method=method, graspable=None if graspable == "auto" else graspable)
+    config = PipelineConfig(threshold=threshold, planner=planner)
+    if no_denoise:
+        config = dataclasses.replace(config, denoise=None)
+    result = run_pipeline(points, predictor, table_z=table_z, config=config, seed=seed)
     if result.error is not None:
         raise result.error
     assert result.plan is not None
@@ -159,30 +161,11 @@ def _sample_object_points(objects: Path, n_points: int) -> dict[str, np.ndarray]
     return found
 
 
-def bench(
-    *,
-    checkpoints: Path = CHECKPOINT_DIR,
-    objects: Path = SAMPLE_OBJECTS,
-    repeats: int = 20,
-    warmup: int = 3,
-    n_points: int = 20_000,
-    method: Literal["paper", "improved"] = "improved",
-    threshold: float = 0.5,
-    tta: bool = False,
-    device: str = "cpu",
-    precision: Literal["auto", "fp32", "bf16"] = "fp32",
-    threads: int = 0,
-    json_output: JsonFlag = False,
-) -> None:
-    """Time the chain (cleaning, voxelize, predict, plan, total) per network; medians after
-    a warm-up.
+@dataclass(frozen=True)
+class BenchConfig:
+    """What ``grasp-studio bench`` times.
 
-    Runs every sample object (one per known category) ``repeats`` times for each network whose
-    checkpoint exists, and prints the medians beside the paper's figures (measured on other
-    hardware: a Tesla K40m GPU machine). Wall-clock and CPU-time medians both: on a busy
-    machine the wall clock also counts the time spent waiting for a core.
-
-    Args:
+    Attributes:
         checkpoints: Folder holding resunet/unet/encdec .safetensors.
         objects: Folder of sample objects (generated objects stand in if it has none).
         repeats: Timed runs per object and network.
@@ -196,6 +179,42 @@ def bench(
         precision: fp32 (the figure quoted: most CPUs have no native bf16), or auto / bf16
             for bf16 autocast of the dense networks where the CPU has it.
         threads: Torch CPU threads (0: leave torch's default).
+    """
+
+    checkpoints: Path = CHECKPOINT_DIR
+    objects: Path = SAMPLE_OBJECTS
+    repeats: int = 20
+    warmup: int = 3
+    n_points: int = 20_000
+    method: Literal["paper", "improved"] = "improved"
+    threshold: float = 0.5
+    tta: bool = False
+    device: str = "cpu"
+    precision: Literal["auto", "fp32", "bf16"] = "fp32"
+    threads: int = 0
+
+    def validate(self) -> None:
+        """Raise :class:`GraspStudioError` for settings that cannot work."""
+        if self.repeats < 1 or self.warmup < 0 or self.threads < 0:
+            raise GraspStudioError("need --repeats >= 1, --warmup >= 0 and --threads >= 0")
+
+
+def bench(
+    # A default instance: tyro reads the defaults from it; nothing mutates it.
+    config: Annotated[BenchConfig, tyro.conf.arg(name="")] = BenchConfig(),
+    *,
+    json_output: JsonFlag = False,
+) -> None:
+    """Time the chain (cleaning, voxelize, predict, plan, total) per network; medians after
+    a warm-up.
+
+    Runs every sample object (one per known category) ``repeats`` times for each network whose
+    checkpoint exists, and prints the medians beside the paper's figures (measured on other
+    hardware: a Tesla K40m GPU machine). Wall-clock and CPU-time medians both: on a busy
+    machine the wall clock also counts the time spent waiting for a core.
+
+    Args:
+        config: What to time.
         json_output: Print one JSON object instead of a table.
     """
     import os
@@ -203,21 +222,22 @@ def bench(
     import torch
 
     from grasp_studio.hardware import cpu_description, describe_cpu
-    from grasp_studio.pipeline import run_pipeline
+    from grasp_studio.pipeline import PipelineConfig, run_pipeline
     from grasp_studio.planner import PlannerConfig
     from grasp_studio.predict import Predictor
 
-    if repeats < 1 or warmup < 0 or threads < 0:
-        raise GraspStudioError("need --repeats >= 1, --warmup >= 0 and --threads >= 0")
-    if threads:
-        torch.set_num_threads(threads)
+    config.validate()
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    checkpoints = config.checkpoints
     available = [
         name for name in SHIPPED_NETWORKS if (checkpoints / f"{name}.safetensors").is_file()
     ]
     if not available:
         raise GraspStudioError(f"{checkpoints}: no resunet/unet/encdec .safetensors checkpoint")
-    samples = _sample_object_points(objects, n_points)
-    config = PlannerConfig(method=method)
+    samples = _sample_object_points(config.objects, config.n_points)
+    chain = PipelineConfig(threshold=config.threshold, planner=PlannerConfig(method=config.method))
+    stages = ("denoise_ms", *PAPER_MS)
     wall: dict[str, dict[str, float]] = {}
     cpu: dict[str, dict[str, float]] = {}
     failures: dict[str, int] = {}
@@ -225,20 +245,18 @@ def bench(
     for name in available:
         predictor = Predictor.from_checkpoint(
             checkpoints / f"{name}.safetensors",
-            device=device,
-            precision=precision,
-            test_time_augmentation=tta,
+            device=config.device,
+            precision=config.precision,
+            test_time_augmentation=config.tta,
         )
         precisions[name] = "bf16" if predictor.bf16 else "fp32"
-        runs: dict[str, list[float]] = {key: [] for key in PAPER_MS}
-        cpu_runs: dict[str, list[float]] = {key: [] for key in PAPER_MS}
+        runs: dict[str, list[float]] = {key: [] for key in stages}
+        cpu_runs: dict[str, list[float]] = {key: [] for key in stages}
         failures[name] = 0
         for points in samples.values():
-            for index in range(warmup + repeats):
-                result = run_pipeline(
-                    points, predictor, table_z=0.0, threshold=threshold, planner=config
-                )
-                if index < warmup:
+            for index in range(config.warmup + config.repeats):
+                result = run_pipeline(points, predictor, table_z=0.0, config=chain)
+                if index < config.warmup:
                     continue
                 failures[name] += result.error is not None
                 for key in runs:
@@ -256,10 +274,10 @@ def bench(
         "per_network_cpu_ms": cpu,
         "failed_plans": failures,
         "objects": list(samples),
-        "n_points": n_points,
-        "repeats": repeats,
-        "method": method,
-        "tta": tta,
+        "n_points": config.n_points,
+        "repeats": config.repeats,
+        "method": config.method,
+        "tta": config.tta,
         "torch_threads": torch.get_num_threads(),
         "cpu": cpu_info,
         "precision": precisions[network],
@@ -273,17 +291,18 @@ def bench(
         return
     print(f"{describe_cpu(cpu_info)}, {precisions[network]}")
     print(
-        f"{len(samples)} objects × {repeats} runs, {n_points} points, planner {method}"
-        f"{', test-time augmentation' if tta else ''}, "
+        f"{len(samples)} objects × {config.repeats} runs, {config.n_points} points, planner "
+        f"{config.method}{', test-time augmentation' if config.tta else ''}, "
         f"{torch.get_num_threads()} torch threads, load average {os.getloadavg()[0]:.1f}; "
         "medians in ms, wall clock (CPU time)"
     )
     print(f"{'stage':<10}" + "".join(f"{name:>18}" for name in available) + f"{'paper*':>10}")
-    for key in PAPER_MS:
+    for key in stages:
         row = "".join(
             f"{f'{wall[name][key]:.1f} ({cpu[name][key]:.1f})':>18}" for name in available
         )
-        print(f"{key[:-3]:<10}{row}{PAPER_MS[key]:>10.0f}")
+        paper = f"{PAPER_MS[key]:>10.0f}" if key in PAPER_MS else f"{'—':>10}"
+        print(f"{key[:-3]:<10}{row}{paper}")
     print(
         "* the paper's Res-U-Net figures (0.15 / 0.13 / 1.32 / 1.60 s) on other hardware "
         "(a Tesla K40m GPU machine); its voxelize time includes perception."

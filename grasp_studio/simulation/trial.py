@@ -36,7 +36,7 @@ import numpy as np
 
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.grasp import Grasp
-from grasp_studio.pipeline import run_pipeline
+from grasp_studio.pipeline import PipelineConfig, run_pipeline
 from grasp_studio.predict import NonFiniteOutputError
 from grasp_studio.rotations import wxyz_to_matrix
 from grasp_studio.simulation.execute import World, execute
@@ -200,11 +200,13 @@ def run_trial(
                     points,
                     predictor,
                     table_z=config.table_z,
-                    threshold=config.threshold,
-                    best_guess_fraction=config.best_guess_fraction,
-                    denoise=config.denoise,
-                    planner=config.planner,
-                    gripper=config.gripper,
+                    config=PipelineConfig(
+                        threshold=config.threshold,
+                        best_guess_fraction=config.best_guess_fraction,
+                        denoise=config.denoise,
+                        planner=config.planner,
+                        gripper=config.gripper,
+                    ),
                     seed=seed,
                 )
             except NonFiniteOutputError as error:

@@ -76,7 +76,7 @@ def compute_pipeline(request: PipelineRequest, registry: NetworkRegistry, table_
     Returns:
         The :class:`~grasp_studio.pipeline.PipelineResult` (a failed plan is in ``.error``).
     """
-    from grasp_studio.pipeline import run_pipeline
+    from grasp_studio.pipeline import PipelineConfig, run_pipeline
     from grasp_studio.planner import plan_on_labels
 
     config = planner_config(request.clusters)
@@ -85,8 +85,7 @@ def compute_pipeline(request: PipelineRequest, registry: NetworkRegistry, table_
         request.points,
         predictor,
         table_z=table_z,
-        threshold=request.threshold,
-        planner=config,
+        config=PipelineConfig(threshold=request.threshold, planner=config),
         seed=request.seed,
         plan=request.plan_labels is None,
         cleaned=CLEANING.clean(request.points, table_z),
