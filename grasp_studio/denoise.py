@@ -7,9 +7,9 @@ grid the cloud will be voxelized in (see ``docs/planner.md``, Cleaning):
 2. **Outliers**: a point whose 3×3×3 cells hold fewer than ``outlier_fraction`` of the median
    point's count is a stray, and dropped.
 3. **Surface projection**: each point moves onto the plane fitted (PCA, closed form) to the
-   points of its 3×3×3 cells where they are planar, in ``passes`` rounds, by at most
-   ``max_shift``; skipped when the cloud measures clean (its median distance to those planes
-   under ``clean_voxels``).
+   points of its 3×3×3 cells, in ``passes`` rounds, by at most ``max_shift``; skipped when the
+   cloud measures clean (the median distance to the planes of planar neighbourhoods under
+   ``clean_voxels``).
 
 Pure: arrays in, a :class:`DenoiseResult` out.
 """
@@ -37,11 +37,11 @@ class DenoiseConfig:
         passes: Projections one after the other (each refits the planes to the moved points:
             a layer thicker than the neighbourhood needs more than one).
         max_shift: Largest move (m) of a point by the projection.
-        clean_voxels: The projection is skipped when the median point lies within this many
-            voxels of its local plane (a clean cloud).
-        planarity: A neighbourhood counts as planar (and its points move) when its variance
-            across the plane is at most this fraction of the next smallest one; a thin stem's
-            neighbourhood is a line, not a plane, and its points stay.
+        clean_voxels: The projection is skipped when the median point of the planar
+            neighbourhoods lies within this many voxels of its local plane (a clean cloud).
+        planarity: A neighbourhood counts as planar, for that measure, when its variance
+            across the plane is at most this fraction of the next smallest one (edges and
+            thin parts would read as noise).
     """
 
     table_margin: float | None = 0.002
@@ -180,9 +180,10 @@ def smallest_eigenvectors(covariance: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 def _planes(
     local: np.ndarray, planarity: float, reach: int = 1
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per point the plane of its cell's neighbourhood: (mean (n, 3), normal (n, 3), variance
-    across (n,), planar (n,)), computed once per occupied cell."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per point the plane of its cell's neighbourhood, computed once per occupied cell:
+    (mean (n, 3), normal (n, 3), variance across (n,), planar (n,), enough points to fit
+    (n,))."""
     # Moved points may lie below the first cell: count cells from the whole cells below them.
     origin = np.minimum(np.floor(point_bounds(local)[0]), 0.0)
     local = local - origin
@@ -202,9 +203,10 @@ def _planes(
         covariance[:, i, j] = covariance[:, j, i] = second - mean[:, i] * mean[:, j]
     values, normals = smallest_eigenvectors(covariance)
     across = np.maximum(values[:, 0], 0.0)
-    planar = (count >= 6) & (across <= planarity * values[:, 1])
+    fitted = count >= 6
+    planar = fitted & (across <= planarity * values[:, 1])
     at = row[cells.flat]
-    return mean[at] + origin, normals[at], across[at], planar[at]
+    return mean[at] + origin, normals[at], across[at], planar[at], fitted[at]
 
 
 def _project(local: np.ndarray, config: DenoiseConfig, voxel: float) -> tuple[np.ndarray, float]:
@@ -212,13 +214,13 @@ def _project(local: np.ndarray, config: DenoiseConfig, voxel: float) -> tuple[np
     limit = config.max_shift / voxel
     moved, noise = local, math.nan
     for _ in range(config.passes):
-        mean, normals, across, planar = _planes(moved, config.planarity)
+        mean, normals, across, planar, fitted = _planes(moved, config.planarity)
         if math.isnan(noise):
             noise = float(np.median(np.sqrt(across[planar]))) if planar.any() else 0.0
             if noise < config.clean_voxels:
                 return local, noise  # measured clean: nothing to pull back
         offset = np.einsum("ni,ni->n", moved - mean, normals)
-        offset = np.where(planar, offset, 0.0)
+        offset = np.where(fitted, offset, 0.0)
         # The cap holds for the passes together: no point strays far from where it was seen.
         moved = moved - offset[:, None] * normals
         shift = moved - local
