@@ -7,7 +7,7 @@ grid the cloud will be voxelized in (see ``docs/planner.md``, Cleaning):
 2. **Outliers**: a point whose 3×3×3 cells hold fewer than ``outlier_fraction`` of the median
    point's count is a stray, and dropped.
 3. **Surface projection**: each point moves onto the plane fitted (PCA, closed form) to the
-   points of its 3×3×3 cells, in ``passes`` rounds, by at most ``max_shift``; skipped when the
+   points of its 3×3×3 cells, in ``passes`` rounds, by at most ``max_shift`` voxels; skipped when the
    cloud measures clean (the median distance to the planes of planar neighbourhoods under
    ``clean_voxels``).
 
@@ -36,7 +36,8 @@ class DenoiseConfig:
         project: Move points onto their local plane.
         passes: Projections one after the other (each refits the planes to the moved points:
             a layer thicker than the neighbourhood needs more than one).
-        max_shift: Largest move (m) of a point by the projection.
+        max_shift: Largest move of a point by the projection, in voxels: a part thinner than
+            the noise (a blade, a stem) is not dragged onto its neighbours' plane.
         clean_voxels: The projection is skipped when the median point of the planar
             neighbourhoods lies within this many voxels of its local plane (a clean cloud).
         planarity: A neighbourhood counts as planar, for that measure, when its variance
@@ -48,7 +49,7 @@ class DenoiseConfig:
     outlier_fraction: float = 0.1
     project: bool = True
     passes: int = 2
-    max_shift: float = 0.02
+    max_shift: float = 1.0
     clean_voxels: float = 0.45
     planarity: float = 0.5
 
@@ -127,10 +128,10 @@ class _Cells:
 
 
 def _box(grid: np.ndarray, reach: int) -> np.ndarray:
-    """Box sums of width 2 reach + 1 over the three axes (cells within ``reach`` of the edge
-    are left at 0: they are padding)."""
+    """Box sums of width 2 reach + 1 over the last three axes (cells within ``reach`` of the
+    edge are left at 0: they are padding)."""
     width = 2 * reach + 1
-    for axis in range(3):
+    for axis in (-3, -2, -1):
         moved = np.moveaxis(grid, axis, -1)
         summed = np.zeros_like(moved)
         inner = summed[..., reach:-reach]
@@ -188,18 +189,21 @@ def _planes(
     origin = np.minimum(np.floor(point_bounds(local)[0]), 0.0)
     local = local - origin
     cells = _Cells.of(local, reach)
-    count_grid = np.bincount(cells.flat, minlength=cells.size)
-    occupied = np.flatnonzero(count_grid)
+    x, y, z = local[:, 0], local[:, 1], local[:, 2]
+    # Per cell: the count, the sums of x, y, z and of their six products; then the same over
+    # each cell's neighbourhood, all ten in one box filter.
+    weights = (None, x, y, z, x * x, x * y, x * z, y * y, y * z, z * z)
+    moments = np.stack([np.bincount(cells.flat, weights=w, minlength=cells.size) for w in weights])
+    occupied = np.flatnonzero(moments[0])
     row = np.zeros(cells.size, dtype=np.int64)
     row[occupied] = np.arange(len(occupied))
-    count = _box(count_grid.reshape(cells.shape).astype(np.float64), reach).reshape(-1)[occupied]
-    mean = (
-        np.stack([cells.neighbourhood_sums(local[:, d])[occupied] for d in range(3)], axis=1)
-        / count[:, None]
-    )
+    sums = _box(moments.reshape(len(weights), *cells.shape), reach).reshape(len(weights), -1)
+    sums = sums[:, occupied]
+    count = sums[0]
+    mean = sums[1:4].T / count[:, None]
     covariance = np.empty((len(occupied), 3, 3))
-    for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)):
-        second = cells.neighbourhood_sums(local[:, i] * local[:, j])[occupied] / count
+    for index, (i, j) in enumerate(((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))):
+        second = sums[4 + index] / count
         covariance[:, i, j] = covariance[:, j, i] = second - mean[:, i] * mean[:, j]
     values, normals = smallest_eigenvectors(covariance)
     across = np.maximum(values[:, 0], 0.0)
@@ -209,9 +213,9 @@ def _planes(
     return mean[at] + origin, normals[at], across[at], planar[at], fitted[at]
 
 
-def _project(local: np.ndarray, config: DenoiseConfig, voxel: float) -> tuple[np.ndarray, float]:
+def _project(local: np.ndarray, config: DenoiseConfig) -> tuple[np.ndarray, float]:
     """(moved points (n, 3) in voxels, measured noise in voxels) of the surface projection."""
-    limit = config.max_shift / voxel
+    limit = config.max_shift
     moved, noise = local, math.nan
     for _ in range(config.passes):
         mean, normals, across, planar, fitted = _planes(moved, config.planarity)
@@ -274,7 +278,7 @@ def denoise_points(
             source, kept, local = source[inliers], kept[inliers], local[inliers]
     if not config.project:
         return DenoiseResult(kept.copy(), source, below, outliers, 0.0)
-    moved, noise = _project(local, config, voxel)
+    moved, noise = _project(local, config)
     if moved is local:
         return DenoiseResult(kept.copy(), source, below, outliers, 0.0, noise)
     cleaned = moved * voxel + low

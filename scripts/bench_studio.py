@@ -12,7 +12,9 @@
    painted labels"), timed from the mouse release; knob changes are set on the tab's GUI
    handles (the callback a browser's GUI message runs). Browser and server clocks are one
    machine's wall clock.
-4. **Page load**: headless Chromium ``goto`` → the first object's points exist in the page's
+4. **First prediction**: a new tab's first plan right after the studio started (which warms
+   the chain before serving), server side (target ≤ 300 ms).
+5. **Page load**: headless Chromium ``goto`` → the first object's points exist in the page's
    scene (target ≤ 3 s), plus the server's share of it (building the tab's view).
 
 Run from the repository root, niced (the machine is shared)::
@@ -71,6 +73,22 @@ def drop_view(studio: Studio, view: ClientView) -> None:
     """Close an offline tab and unregister its client."""
     view.close()
     remove_offline_client(studio.server, view.client.client_id)
+
+
+def bench_first(studio: Studio) -> dict[str, object]:
+    """The first prediction after start: a new tab's first plan, server side (the studio warmed
+    its chain before serving)."""
+    tick = time.perf_counter()
+    view, _ = new_view(studio, 0)
+    if not view.wait_applied(view.session.generation, 120):
+        raise RuntimeError("no first result within 120 s")
+    total = (time.perf_counter() - tick) * 1e3
+    result = view.session.result
+    drop_view(studio, view)
+    return {
+        "tab_to_first_plan_ms": round(total, 2),
+        "pipeline_timings_ms": None if result is None else dict(result.timings),
+    }
 
 
 def bench_paint(studio: Studio, repeats: int) -> dict[str, object]:
@@ -334,6 +352,7 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
     labels = Path(tempfile.mkdtemp(prefix="bench-studio-"))
+    start = time.perf_counter()
     studio = Studio(
         StudioConfig(
             objects_dir=REPO / "sample_objects",
@@ -344,8 +363,11 @@ def main() -> None:
             point_count=30_000,
         )
     )
+    start_ms = (time.perf_counter() - start) * 1e3
     primary = studio.registry.checkpoints["Res-U-Net"]
     report: dict[str, object] = {
+        "studio_start_ms": round(start_ms, 2),
+        "first": bench_first(studio),
         "networks": studio.registry.available(),
         "checkpoint": str(primary),
         "architecture": studio.registry.get("Res-U-Net").architecture,
@@ -358,7 +380,6 @@ def main() -> None:
     }
     sections = [(name, *available[name]) for name in args.only.split(",")]
     try:
-        time.sleep(3.0)  # let the warm-up finish (network load, first K-means)
         for name, bench, repeats in sections:
             report[name] = bench(studio, repeats)
             print(f"{name}: {json.dumps(report[name])}", flush=True)

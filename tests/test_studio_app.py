@@ -468,7 +468,10 @@ def test_dropped_grasps_are_drawn_behind_their_checkbox(view: ClientView) -> Non
     reasons[c, checked] = FINGERS_HIT_VOXELS
     dropped = np.stack([np.full(len(checked), c), checked], axis=1)
     view.session.result = dataclasses.replace(
-        result, plan=dataclasses.replace(plan, reasons=reasons, dropped=dropped)
+        result,
+        plan=dataclasses.replace(
+            plan, paths=dataclasses.replace(plan.paths, reasons=reasons), dropped=dropped
+        ),
     )
     view.plan_view.draw()
     scene = view.client.scene

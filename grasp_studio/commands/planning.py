@@ -72,30 +72,11 @@ def _print_result(result: PipelineResult) -> None:
     print(f"  planner (ms): {planner_stages}")
 
 
-def plan(
-    file: tyro.conf.Positional[Path],
-    /,
-    *,
-    checkpoint: Path = DEFAULT_CHECKPOINT,
-    table_z: float = 0.0,
-    threshold: float = 0.5,
-    method: Literal["paper", "improved"] = "improved",
-    graspable: Literal["auto", "learned", "learned+fallback", "geometry"] = "auto",
-    no_denoise: bool = False,
-    n_points: int = 20_000,
-    seed: int = 0,
-    tta: bool = False,
-    device: str = "cpu",
-    json_output: JsonFlag = False,
-    out: Path | None = None,
-) -> None:
-    """Plan a grasp for a mesh or point-cloud file: print the grasp and the time of each stage.
+@dataclass(frozen=True)
+class PlanConfig:
+    """How ``grasp-studio plan`` plans.
 
-    The object is loaded in its resting frame (z up, metres, lowest point at z = 0), so the
-    table is at z = 0 unless told otherwise.
-
-    Args:
-        file: Mesh (OBJ, OFF, PLY, STL, GLB) or point cloud (PLY, PCD, XYZ, TXT, NPY).
+    Attributes:
         checkpoint: Network checkpoint (.safetensors).
         table_z: Height of the table plane in the object's frame.
         threshold: Probability at or above which a voxel counts as graspable.
@@ -110,6 +91,37 @@ def plan(
         tta: Test-time augmentation: average the network over the 8 top-view symmetries
             (8 forward passes; see the README for what it changes).
         device: auto, cpu or cuda.
+    """
+
+    checkpoint: Path = DEFAULT_CHECKPOINT
+    table_z: float = 0.0
+    threshold: float = 0.5
+    method: Literal["paper", "improved"] = "improved"
+    graspable: Literal["auto", "learned", "learned+fallback", "geometry"] = "auto"
+    no_denoise: bool = False
+    n_points: int = 20_000
+    seed: int = 0
+    tta: bool = False
+    device: str = "cpu"
+
+
+def plan(
+    file: tyro.conf.Positional[Path],
+    /,
+    # A default instance: tyro reads the defaults from it; nothing mutates it.
+    config: Annotated[PlanConfig, tyro.conf.arg(name="")] = PlanConfig(),
+    *,
+    json_output: JsonFlag = False,
+    out: Path | None = None,
+) -> None:
+    """Plan a grasp for a mesh or point-cloud file: print the grasp and the time of each stage.
+
+    The object is loaded in its resting frame (z up, metres, lowest point at z = 0), so the
+    table is at z = 0 unless told otherwise.
+
+    Args:
+        file: Mesh (OBJ, OFF, PLY, STL, GLB) or point cloud (PLY, PCD, XYZ, TXT, NPY).
+        config: How to plan.
         json_output: Print one JSON object instead of text.
         out: Also write the whole plan (every intermediate) to this .npz file.
     """
@@ -117,15 +129,20 @@ def plan(
     from grasp_studio.planner import PlannerConfig
     from grasp_studio.predict import Predictor
 
-    if n_points < 1:
-        raise GraspStudioError(f"--n-points must be at least 1, got {n_points}")
-    points = _object_points(file, n_points, seed)
-    predictor = Predictor.from_checkpoint(checkpoint, device=device, test_time_augmentation=tta)
-    planner = PlannerConfig(method=method, graspable=None if graspable == "auto" else graspable)
-    config = PipelineConfig(threshold=threshold, planner=planner)
-    if no_denoise:
-        config = dataclasses.replace(config, denoise=None)
-    result = run_pipeline(points, predictor, table_z=table_z, config=config, seed=seed)
+    c = config
+    if c.n_points < 1:
+        raise GraspStudioError(f"--n-points must be at least 1, got {c.n_points}")
+    points = _object_points(file, c.n_points, c.seed)
+    predictor = Predictor.from_checkpoint(
+        c.checkpoint, device=c.device, test_time_augmentation=c.tta
+    )
+    graspable = None if c.graspable == "auto" else c.graspable
+    chain = PipelineConfig(
+        threshold=c.threshold, planner=PlannerConfig(method=c.method, graspable=graspable)
+    )
+    if c.no_denoise:
+        chain = dataclasses.replace(chain, denoise=None)
+    result = run_pipeline(points, predictor, table_z=c.table_z, config=chain, seed=c.seed)
     if result.error is not None:
         raise result.error
     assert result.plan is not None
