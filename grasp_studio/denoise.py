@@ -7,9 +7,9 @@ grid the cloud will be voxelized in (see ``docs/planner.md``, Cleaning):
 2. **Outliers**: a point whose 3×3×3 cells hold fewer than ``outlier_fraction`` of the median
    point's count is a stray, and dropped.
 3. **Surface projection**: each point moves onto the plane fitted (PCA, closed form) to the
-   points of its 3×3×3 cells, in ``passes`` rounds, by at most ``max_shift`` voxels; skipped when the
-   cloud measures clean (the median distance to the planes of planar neighbourhoods under
-   ``clean_voxels``).
+   points of its 3×3×3 cells, in ``passes`` rounds, by at most ``max_shift`` voxels; skipped
+   when the cloud measures clean (the median distance to the planes of planar neighbourhoods
+   under ``clean_voxels``).
 
 Pure: arrays in, a :class:`DenoiseResult` out.
 """
