@@ -266,7 +266,19 @@ def spread_to_occupied(values: np.ndarray, source: np.ndarray, target: np.ndarra
         (R, R, R) float32, zero outside ``target``.
     """
     known = np.where(source, values, 0.0).astype(np.float32)
-    from scipy import ndimage
-
-    spread = np.where(source, known, ndimage.maximum_filter(known, size=3, mode="constant"))
+    spread = np.where(source, known, _max_filter3(known))
     return np.where(target, spread, 0.0).astype(np.float32)
+
+
+def _max_filter3(grid: np.ndarray) -> np.ndarray:
+    """The largest of the non-negative values in each voxel's 3×3×3 neighbourhood, one axis
+    at a time (a cube's maximum is the maximum of its rows' maxima)."""
+    out = grid.copy()
+    for axis in range(3):
+        before, after = [slice(None)] * 3, [slice(None)] * 3
+        before[axis], after[axis] = slice(1, None), slice(None, -1)
+        step = out.copy()
+        np.maximum(step[tuple(after)], out[tuple(before)], out=step[tuple(after)])
+        np.maximum(step[tuple(before)], out[tuple(after)], out=step[tuple(before)])
+        out = step
+    return out

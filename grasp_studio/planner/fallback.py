@@ -33,7 +33,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from grasp_studio.grasp import FRANKA_LIKE, GripperSpec
 from grasp_studio.planner.config import PlannerConfig
@@ -67,6 +66,8 @@ def solid_occupancy(occupancy: np.ndarray, *, floor: bool) -> np.ndarray:
     Returns:
         (R, R, R) bool: the shell and every empty voxel it (with the floor) encloses.
     """
+    from scipy import ndimage  # only when the fallback runs: it is slow to import
+
     shell = np.asarray(occupancy, dtype=bool)
     if not shell.any():
         return shell.copy()
@@ -150,6 +151,8 @@ def geometric_graspable_voxels(
     Returns:
         (R, R, R) bool: the occupied voxels the gripper can close across.
     """
+    from scipy import ndimage
+
     shell = np.asarray(occupancy, dtype=bool)
     fits = np.zeros_like(shell)
     if not shell.any():
