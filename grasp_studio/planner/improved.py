@@ -88,7 +88,7 @@ def choose_rolls(
 class PathPoints:
     """The object points inside each path's palm footprint, as (point, path) pairs.
 
-    Every check of :func:`object_checks` looks only inside the palm's footprint (|x|, |y|
+    Every check of :class:`ObjectChecks` looks only inside the palm's footprint (|x|, |y|
     within the palm box; the finger slab lies inside it), a fraction of all points × paths.
     Pairs are sorted by path, so per-path reductions are segment reductions.
     """
