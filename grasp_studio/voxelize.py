@@ -13,12 +13,14 @@ Grid convention: index ``(i, j, k)`` is ``(x, y, z)``; voxel ``(i, j, k)`` cover
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
-from scipy import ndimage
 
 from grasp_studio.errors import GraspStudioError
+
+if TYPE_CHECKING:
+    import trimesh
 
 GRID_RESOLUTION = 32
 # Points per object in the grids the networks learned from: the dataset's grids come from
@@ -107,14 +109,15 @@ def check_points(points: np.ndarray, *, name: str = "points") -> np.ndarray:
     if not np.issubdtype(array.dtype, np.number):
         raise VoxelizeError(f"{name} must be numeric, got dtype {array.dtype}")
     array = array.astype(np.float64, copy=False)
-    if not np.isfinite(array).all():  # the flat test is 20× faster than the per-point one
+    if not np.isfinite(array).all():  # the flat test is far cheaper
         bad = int((~np.isfinite(array).all(axis=1)).sum())
         raise VoxelizeError(f"{name} has {bad} point(s) with NaN or inf")
     return array
 
 
-def _bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-axis min and max; column by column is ~10× faster than ``min(axis=0)`` on (N, 3)."""
+def point_bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-axis min and max of (n, 3) points, column by column (``min(axis=0)`` on an (n, 3)
+    array takes numpy's slow path)."""
     columns = [points[:, axis] for axis in range(3)]
     return (
         np.array([c.min() for c in columns]),
@@ -137,7 +140,7 @@ def grid_transform_for(points: np.ndarray, *, resolution: int = GRID_RESOLUTION)
         VoxelizeError: if all points coincide (no extent to scale).
     """
     points = check_points(points)
-    low, high = _bounds(points)
+    low, high = point_bounds(points)
     extent = high - low
     longest = float(extent.max())
     if not longest > 0.0:
@@ -214,6 +217,8 @@ def sample_mesh_surface(
     if n_points is None:
         voxel = float(mesh.extents.max()) / resolution
         n_points = int(np.clip(points_per_voxel * mesh.area / (voxel * voxel), 1000, 400_000))
+    import trimesh
+
     points, face_index = trimesh.sample.sample_surface(mesh, int(n_points), seed=seed)
     return np.asarray(points, dtype=np.float64), np.asarray(face_index, dtype=np.int64)
 
@@ -261,5 +266,19 @@ def spread_to_occupied(values: np.ndarray, source: np.ndarray, target: np.ndarra
         (R, R, R) float32, zero outside ``target``.
     """
     known = np.where(source, values, 0.0).astype(np.float32)
-    spread = np.where(source, known, ndimage.maximum_filter(known, size=3, mode="constant"))
+    spread = np.where(source, known, _max_filter3(known))
     return np.where(target, spread, 0.0).astype(np.float32)
+
+
+def _max_filter3(grid: np.ndarray) -> np.ndarray:
+    """The largest of the non-negative values in each voxel's 3×3×3 neighbourhood, one axis
+    at a time (a cube's maximum is the maximum of its rows' maxima)."""
+    out = grid.copy()
+    for axis in range(3):
+        before, after = [slice(None)] * 3, [slice(None)] * 3
+        before[axis], after[axis] = slice(1, None), slice(None, -1)
+        step = out.copy()
+        np.maximum(step[tuple(after)], out[tuple(before)], out=step[tuple(after)])
+        np.maximum(step[tuple(before)], out[tuple(after)], out=step[tuple(before)])
+        out = step
+    return out

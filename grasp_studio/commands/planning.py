@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import statistics
 import sys
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import tyro
 
@@ -70,19 +72,45 @@ def _print_result(result: PipelineResult) -> None:
     print(f"  planner (ms): {planner_stages}")
 
 
+@dataclass(frozen=True)
+class PlanConfig:
+    """How ``grasp-studio plan`` plans.
+
+    Attributes:
+        checkpoint: Network checkpoint (.safetensors).
+        table_z: Height of the table plane in the object's frame.
+        threshold: Probability at or above which a voxel counts as graspable.
+        method: Planner: the paper's procedure or the improved one.
+        graspable: What the planner plans on: learned (the network's part), learned+fallback
+            (geometry when the learned part gives no grasp), geometry, or auto (by method:
+            paper learned, improved learned+fallback).
+        no_denoise: Plan on the cloud as it is (no table crop, stray removal or surface
+            projection).
+        n_points: Points sampled from a mesh (a point cloud is subsampled to at most this).
+        seed: Sampling and K-means seed.
+        tta: Test-time augmentation: average the network over the 8 top-view symmetries
+            (8 forward passes; see the README for what it changes).
+        device: auto, cpu or cuda.
+    """
+
+    checkpoint: Path = DEFAULT_CHECKPOINT
+    table_z: float = 0.0
+    threshold: float = 0.5
+    method: Literal["paper", "improved"] = "improved"
+    graspable: Literal["auto", "learned", "learned+fallback", "geometry"] = "auto"
+    no_denoise: bool = False
+    n_points: int = 20_000
+    seed: int = 0
+    tta: bool = False
+    device: str = "cpu"
+
+
 def plan(
     file: tyro.conf.Positional[Path],
     /,
+    # A default instance: tyro reads the defaults from it; nothing mutates it.
+    config: Annotated[PlanConfig, tyro.conf.arg(name="")] = PlanConfig(),
     *,
-    checkpoint: Path = DEFAULT_CHECKPOINT,
-    table_z: float = 0.0,
-    threshold: float = 0.5,
-    method: Literal["paper", "improved"] = "improved",
-    graspable: Literal["learned", "learned+fallback", "geometry"] | None = None,
-    n_points: int = 20_000,
-    seed: int = 0,
-    tta: bool = False,
-    device: str = "cpu",
     json_output: JsonFlag = False,
     out: Path | None = None,
 ) -> None:
@@ -93,37 +121,28 @@ def plan(
 
     Args:
         file: Mesh (OBJ, OFF, PLY, STL, GLB) or point cloud (PLY, PCD, XYZ, TXT, NPY).
-        checkpoint: Network checkpoint (.safetensors).
-        table_z: Height of the table plane in the object's frame.
-        threshold: Probability at or above which a voxel counts as graspable.
-        method: Planner: the paper's procedure or the improved one.
-        graspable: What the planner plans on: learned (the network's part), learned+fallback
-            (geometry when the learned part gives no grasp) or geometry (default: by method,
-            paper learned, improved learned+fallback).
-        n_points: Points sampled from a mesh (a point cloud is subsampled to at most this).
-        seed: Sampling and K-means seed.
-        tta: Test-time augmentation: average the network over the 8 top-view symmetries
-            (8 forward passes; see the README for what it changes).
-        device: auto, cpu or cuda.
+        config: How to plan.
         json_output: Print one JSON object instead of text.
         out: Also write the whole plan (every intermediate) to this .npz file.
     """
-    from grasp_studio.pipeline import run_pipeline
+    from grasp_studio.pipeline import PipelineConfig, run_pipeline
     from grasp_studio.planner import PlannerConfig
     from grasp_studio.predict import Predictor
 
-    if n_points < 1:
-        raise GraspStudioError(f"--n-points must be at least 1, got {n_points}")
-    points = _object_points(file, n_points, seed)
-    predictor = Predictor.from_checkpoint(checkpoint, device=device, test_time_augmentation=tta)
-    result = run_pipeline(
-        points,
-        predictor,
-        table_z=table_z,
-        threshold=threshold,
-        planner=PlannerConfig(method=method, graspable=graspable),
-        seed=seed,
+    c = config
+    if c.n_points < 1:
+        raise GraspStudioError(f"--n-points must be at least 1, got {c.n_points}")
+    points = _object_points(file, c.n_points, c.seed)
+    predictor = Predictor.from_checkpoint(
+        c.checkpoint, device=c.device, test_time_augmentation=c.tta
     )
+    graspable = None if c.graspable == "auto" else c.graspable
+    chain = PipelineConfig(
+        threshold=c.threshold, planner=PlannerConfig(method=c.method, graspable=graspable)
+    )
+    if c.no_denoise:
+        chain = dataclasses.replace(chain, denoise=None)
+    result = run_pipeline(points, predictor, table_z=c.table_z, config=chain, seed=c.seed)
     if result.error is not None:
         raise result.error
     assert result.plan is not None
@@ -159,29 +178,11 @@ def _sample_object_points(objects: Path, n_points: int) -> dict[str, np.ndarray]
     return found
 
 
-def bench(
-    *,
-    checkpoints: Path = CHECKPOINT_DIR,
-    objects: Path = SAMPLE_OBJECTS,
-    repeats: int = 20,
-    warmup: int = 3,
-    n_points: int = 20_000,
-    method: Literal["paper", "improved"] = "improved",
-    threshold: float = 0.5,
-    tta: bool = False,
-    device: str = "cpu",
-    precision: Literal["auto", "fp32", "bf16"] = "fp32",
-    threads: int = 0,
-    json_output: JsonFlag = False,
-) -> None:
-    """Time the chain (voxelize, predict, plan, total) per network; medians after a warm-up.
+@dataclass(frozen=True)
+class BenchConfig:
+    """What ``grasp-studio bench`` times.
 
-    Runs every sample object (one per known category) ``repeats`` times for each network whose
-    checkpoint exists, and prints the medians beside the paper's figures (measured on other
-    hardware: a Tesla K40m GPU machine). Wall-clock and CPU-time medians both: on a busy
-    machine the wall clock also counts the time spent waiting for a core.
-
-    Args:
+    Attributes:
         checkpoints: Folder holding resunet/unet/encdec .safetensors.
         objects: Folder of sample objects (generated objects stand in if it has none).
         repeats: Timed runs per object and network.
@@ -195,6 +196,42 @@ def bench(
         precision: fp32 (the figure quoted: most CPUs have no native bf16), or auto / bf16
             for bf16 autocast of the dense networks where the CPU has it.
         threads: Torch CPU threads (0: leave torch's default).
+    """
+
+    checkpoints: Path = CHECKPOINT_DIR
+    objects: Path = SAMPLE_OBJECTS
+    repeats: int = 20
+    warmup: int = 3
+    n_points: int = 20_000
+    method: Literal["paper", "improved"] = "improved"
+    threshold: float = 0.5
+    tta: bool = False
+    device: str = "cpu"
+    precision: Literal["auto", "fp32", "bf16"] = "fp32"
+    threads: int = 0
+
+    def validate(self) -> None:
+        """Raise :class:`GraspStudioError` for settings that cannot work."""
+        if self.repeats < 1 or self.warmup < 0 or self.threads < 0:
+            raise GraspStudioError("need --repeats >= 1, --warmup >= 0 and --threads >= 0")
+
+
+def bench(
+    # A default instance: tyro reads the defaults from it; nothing mutates it.
+    config: Annotated[BenchConfig, tyro.conf.arg(name="")] = BenchConfig(),
+    *,
+    json_output: JsonFlag = False,
+) -> None:
+    """Time the chain (cleaning, voxelize, predict, plan, total) per network; medians after
+    a warm-up.
+
+    Runs every sample object (one per known category) ``repeats`` times for each network whose
+    checkpoint exists, and prints the medians beside the paper's figures (measured on other
+    hardware: a Tesla K40m GPU machine). Wall-clock and CPU-time medians both: on a busy
+    machine the wall clock also counts the time spent waiting for a core.
+
+    Args:
+        config: What to time.
         json_output: Print one JSON object instead of a table.
     """
     import os
@@ -202,21 +239,22 @@ def bench(
     import torch
 
     from grasp_studio.hardware import cpu_description, describe_cpu
-    from grasp_studio.pipeline import run_pipeline
+    from grasp_studio.pipeline import PipelineConfig, run_pipeline
     from grasp_studio.planner import PlannerConfig
     from grasp_studio.predict import Predictor
 
-    if repeats < 1 or warmup < 0 or threads < 0:
-        raise GraspStudioError("need --repeats >= 1, --warmup >= 0 and --threads >= 0")
-    if threads:
-        torch.set_num_threads(threads)
+    config.validate()
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    checkpoints = config.checkpoints
     available = [
         name for name in SHIPPED_NETWORKS if (checkpoints / f"{name}.safetensors").is_file()
     ]
     if not available:
         raise GraspStudioError(f"{checkpoints}: no resunet/unet/encdec .safetensors checkpoint")
-    samples = _sample_object_points(objects, n_points)
-    config = PlannerConfig(method=method)
+    samples = _sample_object_points(config.objects, config.n_points)
+    chain = PipelineConfig(threshold=config.threshold, planner=PlannerConfig(method=config.method))
+    stages = ("denoise_ms", *PAPER_MS)
     wall: dict[str, dict[str, float]] = {}
     cpu: dict[str, dict[str, float]] = {}
     failures: dict[str, int] = {}
@@ -224,20 +262,18 @@ def bench(
     for name in available:
         predictor = Predictor.from_checkpoint(
             checkpoints / f"{name}.safetensors",
-            device=device,
-            precision=precision,
-            test_time_augmentation=tta,
+            device=config.device,
+            precision=config.precision,
+            test_time_augmentation=config.tta,
         )
         precisions[name] = "bf16" if predictor.bf16 else "fp32"
-        runs: dict[str, list[float]] = {key: [] for key in PAPER_MS}
-        cpu_runs: dict[str, list[float]] = {key: [] for key in PAPER_MS}
+        runs: dict[str, list[float]] = {key: [] for key in stages}
+        cpu_runs: dict[str, list[float]] = {key: [] for key in stages}
         failures[name] = 0
         for points in samples.values():
-            for index in range(warmup + repeats):
-                result = run_pipeline(
-                    points, predictor, table_z=0.0, threshold=threshold, planner=config
-                )
-                if index < warmup:
+            for index in range(config.warmup + config.repeats):
+                result = run_pipeline(points, predictor, table_z=0.0, config=chain)
+                if index < config.warmup:
                     continue
                 failures[name] += result.error is not None
                 for key in runs:
@@ -255,10 +291,10 @@ def bench(
         "per_network_cpu_ms": cpu,
         "failed_plans": failures,
         "objects": list(samples),
-        "n_points": n_points,
-        "repeats": repeats,
-        "method": method,
-        "tta": tta,
+        "n_points": config.n_points,
+        "repeats": config.repeats,
+        "method": config.method,
+        "tta": config.tta,
         "torch_threads": torch.get_num_threads(),
         "cpu": cpu_info,
         "precision": precisions[network],
@@ -272,17 +308,18 @@ def bench(
         return
     print(f"{describe_cpu(cpu_info)}, {precisions[network]}")
     print(
-        f"{len(samples)} objects × {repeats} runs, {n_points} points, planner {method}"
-        f"{', test-time augmentation' if tta else ''}, "
+        f"{len(samples)} objects × {config.repeats} runs, {config.n_points} points, planner "
+        f"{config.method}{', test-time augmentation' if config.tta else ''}, "
         f"{torch.get_num_threads()} torch threads, load average {os.getloadavg()[0]:.1f}; "
         "medians in ms, wall clock (CPU time)"
     )
     print(f"{'stage':<10}" + "".join(f"{name:>18}" for name in available) + f"{'paper*':>10}")
-    for key in PAPER_MS:
+    for key in stages:
         row = "".join(
             f"{f'{wall[name][key]:.1f} ({cpu[name][key]:.1f})':>18}" for name in available
         )
-        print(f"{key[:-3]:<10}{row}{PAPER_MS[key]:>10.0f}")
+        paper = f"{PAPER_MS[key]:>10.0f}" if key in PAPER_MS else f"{'—':>10}"
+        print(f"{key[:-3]:<10}{row}{paper}")
     print(
         "* the paper's Res-U-Net figures (0.15 / 0.13 / 1.32 / 1.60 s) on other hardware "
         "(a Tesla K40m GPU machine); its voxelize time includes perception."

@@ -28,7 +28,8 @@ def planner_config(clusters: int) -> Any:
     """Planner settings for the studio's cluster knob (0: the planner's size rule)."""
     from grasp_studio.planner import PlannerConfig
 
-    return PlannerConfig(n_clusters=clusters if clusters > 0 else None)
+    # Every candidate checked: the panel offers each candidate's best grasp.
+    return PlannerConfig(n_clusters=clusters if clusters > 0 else None, check_every_candidate=True)
 
 
 class CleaningCache:
@@ -75,7 +76,7 @@ def compute_pipeline(request: PipelineRequest, registry: NetworkRegistry, table_
     Returns:
         The :class:`~grasp_studio.pipeline.PipelineResult` (a failed plan is in ``.error``).
     """
-    from grasp_studio.pipeline import run_pipeline
+    from grasp_studio.pipeline import PipelineConfig, run_pipeline
     from grasp_studio.planner import plan_on_labels
 
     config = planner_config(request.clusters)
@@ -84,8 +85,7 @@ def compute_pipeline(request: PipelineRequest, registry: NetworkRegistry, table_
         request.points,
         predictor,
         table_z=table_z,
-        threshold=request.threshold,
-        planner=config,
+        config=PipelineConfig(threshold=request.threshold, planner=config),
         seed=request.seed,
         plan=request.plan_labels is None,
         cleaned=CLEANING.clean(request.points, table_z),
