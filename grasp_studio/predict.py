@@ -19,8 +19,7 @@ import torch
 from grasp_studio.checkpoints import CheckpointInfo, load_checkpoint
 from grasp_studio.dataset import DIHEDRAL_ELEMENTS, dihedral_transform, inverse_dihedral_transform
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.networks import GraspNet
-from grasp_studio.networks.names import Precision
+from grasp_studio.networks import GraspNet, Precision
 from grasp_studio.voxelize import GRID_RESOLUTION
 
 DEFAULT_THRESHOLD = 0.5

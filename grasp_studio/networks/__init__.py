@@ -19,6 +19,7 @@ from grasp_studio.networks.names import (
     MAX_LEVELS,
     SPARSE_ARCHITECTURES,
     Architecture,
+    Precision,
 )
 
 if TYPE_CHECKING:
@@ -84,6 +85,7 @@ __all__ = [
     "DenseGraspNet",
     "EncoderDecoder",
     "GraspNet",
+    "Precision",
     "ResUNet",
     "ResUNetPreActivation",
     "SparseEncoderDecoder",

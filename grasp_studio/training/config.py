@@ -12,8 +12,7 @@ from typing import Annotated, Literal, get_args
 import tyro
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.networks import ARCHITECTURES, MAX_LEVELS, Architecture
-from grasp_studio.networks.names import Precision
+from grasp_studio.networks import ARCHITECTURES, MAX_LEVELS, Architecture, Precision
 
 Loss = Literal["bce", "bce+dice"]
 
