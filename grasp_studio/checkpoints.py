@@ -20,8 +20,8 @@ from safetensors.torch import load_file, save_file
 from grasp_studio.archives import ArchiveError, check_safetensors
 from grasp_studio.dataset import GraspDataset, Split
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.files import atomic_write
 from grasp_studio.networks import ARCHITECTURES, MAX_LEVELS, Architecture, GraspNet, build_network
+from grasp_studio.safe_files import atomic_write
 
 METADATA_KEY = "grasp_studio"
 FORMAT_VERSION = 1
@@ -126,11 +126,45 @@ _FIELD_TYPES: dict[str, tuple[type, ...]] = {
 }
 
 
-def save_checkpoint(path: str | Path, model: GraspNet, info: CheckpointInfo) -> Path:
-    """Write weights and metadata atomically (see :func:`grasp_studio.files.atomic_write`)."""
+def check_finite_weights(path: str | Path, model: torch.nn.Module) -> None:
+    """Refuse weights holding NaN or infinity: a diverged run must not look like a result.
+
+    Raises:
+        CheckpointError: naming the file not written, the count and the first tensor.
+    """
+    bad, total, first = 0, 0, ""
+    for name, tensor in model.state_dict().items():
+        if not tensor.is_floating_point():
+            continue
+        count = int((~torch.isfinite(tensor)).sum())
+        total += tensor.numel()
+        if count and not first:
+            first = name
+        bad += count
+    if bad:
+        raise CheckpointError(
+            f"{path}: not written: {bad} of {total} weights are not finite (first in {first}); "
+            "the training diverged (lower the learning rate)"
+        )
+
+
+def save_checkpoint(
+    path: str | Path, model: GraspNet, info: CheckpointInfo, *, exclusive: bool = False
+) -> Path:
+    """Write weights and metadata atomically (see :func:`grasp_studio.safe_files.atomic_write`;
+    ``exclusive``: never replace a file at ``path``).
+
+    Raises:
+        CheckpointError: non-finite weights (nothing is written).
+        grasp_studio.safe_files.NameTakenError: ``exclusive`` and ``path`` exists.
+        grasp_studio.safe_files.FileWriteError: a full disk or another I/O error.
+    """
+    check_finite_weights(path, model)
     tensors = {name: t.detach().to("cpu").contiguous() for name, t in model.state_dict().items()}
     metadata = {METADATA_KEY: info.to_json()}
-    return atomic_write(path, lambda temporary: save_file(tensors, str(temporary), metadata))
+    return atomic_write(
+        path, lambda temporary: save_file(tensors, str(temporary), metadata), exclusive=exclusive
+    )
 
 
 def read_checkpoint_info(path: str | Path) -> CheckpointInfo:

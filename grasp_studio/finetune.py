@@ -273,6 +273,28 @@ def output_path(out: str | Path, parent: str | Path, *, protected: Sequence[Path
     return path
 
 
+def _save_new(
+    target: Path,
+    out: str | Path,
+    parent: Path,
+    protected: Sequence[Path],
+    model: nn.Module,
+    info: Any,
+) -> Path:
+    """Save to ``target``, claiming the name atomically: a file that appeared there meanwhile
+    (another run) is kept, and the next free name is taken if the name was chosen here."""
+    from grasp_studio.checkpoints import save_checkpoint
+    from grasp_studio.safe_files import NameTakenError
+
+    while True:
+        try:
+            return save_checkpoint(target, model, info, exclusive=True)  # type: ignore[arg-type]
+        except NameTakenError as error:
+            if Path(out).suffix == CHECKPOINT_SUFFIX:
+                raise FinetuneError(str(error)) from None
+            target = output_path(out, parent, protected=protected)
+
+
 def file_sha256(path: str | Path) -> str:
     """Hash of a file's bytes (names a parent checkpoint exactly)."""
     digest = hashlib.sha256()
@@ -474,7 +496,7 @@ def run_finetune(
         FinetuneError: an output path that would overwrite a checkpoint.
         CheckpointError: an unreadable parent.
     """
-    from grasp_studio.checkpoints import load_checkpoint, save_checkpoint
+    from grasp_studio.checkpoints import load_checkpoint
 
     started, cpu_started = time.perf_counter(), time.process_time()
     checkpoint = Path(checkpoint)
@@ -559,7 +581,7 @@ def run_finetune(
             "parent_training": info.training,
         },
     )
-    result.checkpoint = save_checkpoint(target, model, new_info)  # type: ignore[arg-type]
+    result.checkpoint = _save_new(target, out, checkpoint, protected, model, new_info)
     result.seconds = time.perf_counter() - started
     result.cpu_seconds = time.process_time() - cpu_started
     report("saving", len(losses), losses[-1] if losses else math.nan, 1.0)

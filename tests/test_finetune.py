@@ -297,3 +297,22 @@ def test_replay_takes_the_recorded_train_split_only(tmp_path: Path, tiny_dataset
     )
     none, why = load_replay(tiny_dataset_zip, other, read_checkpoint_info(other))
     assert none is None and "no split recorded" in why
+
+
+def test_a_checkpoint_appearing_at_the_chosen_name_is_kept(tmp_path: Path, parent: Path) -> None:
+    """The free name is claimed when the file is written, not only when it was chosen."""
+    labels = _generated(tmp_path / "labels", "cup", range(1))
+    out = tmp_path / "out"
+    chosen = out / "tiny-taught-1.safetensors"
+
+    def another_run_saves_first(report: FinetuneProgress) -> None:
+        if report.phase == "saving" and not chosen.exists():
+            out.mkdir(exist_ok=True)
+            chosen.write_bytes(b"another run's checkpoint")
+
+    result = run_finetune(
+        labels, checkpoint=parent, out=out, config=ONE_STEP, progress=another_run_saves_first
+    )
+    assert chosen.read_bytes() == b"another run's checkpoint"
+    assert result.checkpoint == out / "tiny-taught-2.safetensors"
+    assert read_checkpoint_info(result.checkpoint).architecture == "unet"

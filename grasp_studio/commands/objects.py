@@ -136,13 +136,13 @@ def _readme(rows: list[dict[str, object]], files: dict[str, Path]) -> str:
 
 
 def _generate(command: Generate) -> None:
-    from grasp_studio.files import atomic_write_bytes
     from grasp_studio.objects import (
         GENERATED_CATEGORIES,
         KNOWN_CATEGORIES,
         generate_object,
         save_object,
     )
+    from grasp_studio.safe_files import atomic_write_bytes
 
     categories = command.categories or GENERATED_CATEGORIES
     rows, files = [], {}

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, Literal, NoReturn
 
 from grasp_studio.commands import DEFAULT_CHECKPOINT, JsonFlag
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.files import atomic_write_text
+from grasp_studio.safe_files import atomic_write_text
 
 if TYPE_CHECKING:
     from grasp_studio.objects import GraspObject

@@ -19,7 +19,7 @@ from grasp_studio.commands.simulation import (
     load_trial_objects,
 )
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.files import atomic_write, atomic_write_text
+from grasp_studio.safe_files import atomic_write, atomic_write_text
 
 if TYPE_CHECKING:
     from grasp_studio.simulation import TrialResult

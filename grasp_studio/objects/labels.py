@@ -27,7 +27,6 @@ import numpy as np
 
 from grasp_studio.archives import LABEL_MEMBER_LIMIT, ArchiveError, load_npz
 from grasp_studio.dataset import LABELS_SUFFIX, MODELS_SUFFIX
-from grasp_studio.files import atomic_write_bytes
 from grasp_studio.objects.records import (
     DATASET_POINTS,
     GraspObject,
@@ -35,6 +34,7 @@ from grasp_studio.objects.records import (
     ObjectLoadError,
     check_name,
 )
+from grasp_studio.safe_files import atomic_write_bytes
 from grasp_studio.voxelize import GRID_RESOLUTION, check_points, voxelize_points
 
 # Label points may lie up to this many voxels from the object's surface and still count as

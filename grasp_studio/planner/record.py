@@ -12,10 +12,10 @@ from typing import Any
 import numpy as np
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.files import atomic_write
 from grasp_studio.grasp import FRANKA_LIKE, Grasp, GripperSpec
 from grasp_studio.planner.config import Method, PlannerConfig
 from grasp_studio.planner.reasons import REASONS
+from grasp_studio.safe_files import atomic_write
 
 
 @dataclass

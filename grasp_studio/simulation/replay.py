@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.files import atomic_write_bytes
+from grasp_studio.safe_files import atomic_write_bytes
 
 _ARRAYS = ("times", "gripper_poses", "finger_openings", "object_poses")
 

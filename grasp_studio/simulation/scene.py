@@ -34,8 +34,8 @@ import trimesh
 from scipy import ndimage
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.files import atomic_write, atomic_write_text
 from grasp_studio.rotations import pybullet_to_pose7
+from grasp_studio.safe_files import atomic_write, atomic_write_text
 
 if TYPE_CHECKING:
     from pybullet_utils.bullet_client import BulletClient

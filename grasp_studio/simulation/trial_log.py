@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.files import atomic_write_text
+from grasp_studio.safe_files import atomic_write_text
 
 TRIALS_FILE = "trials.jsonl"
 SETTINGS_FILE = "run.json"

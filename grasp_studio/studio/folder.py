@@ -25,9 +25,9 @@ import numpy as np
 
 from grasp_studio.dataset import LABELS_SUFFIX, MODELS_SUFFIX
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.files import atomic_write_bytes, atomic_write_text
 from grasp_studio.label_sets import label_set_grids, load_label_set
 from grasp_studio.objects import check_name
+from grasp_studio.safe_files import atomic_write_bytes, atomic_write_text
 from grasp_studio.studio import StudioError
 from grasp_studio.studio.panels import Hotkey, guarded
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.files import atomic_write_bytes
+from grasp_studio.safe_files import atomic_write_bytes
 
 # Enough history for a long labelling session; a stroke stores only the points it changed.
 MAX_UNDO_STEPS = 500

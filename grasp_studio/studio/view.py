@@ -25,8 +25,8 @@ from typing import TYPE_CHECKING, Any, Literal
 import viser
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.files import atomic_write_bytes
 from grasp_studio.objects import GraspObject, load_object
+from grasp_studio.safe_files import atomic_write_bytes
 from grasp_studio.studio.catalogue import CatalogueEntry, check_upload, upload_path
 from grasp_studio.studio.drawing import camera_pose, draw_object, draw_voxels
 from grasp_studio.studio.folder import FolderPanel

@@ -46,9 +46,9 @@ from grasp_studio.checkpoints import (
 from grasp_studio.dataset import GraspDataset, Split, augment, split_by_model
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.evaluation import iou_per_object, mean_over_categories
-from grasp_studio.files import atomic_write
 from grasp_studio.networks import GraspNet, build_network
 from grasp_studio.predict import Precision, resolve_device, to_channels_last_3d, use_bf16
+from grasp_studio.safe_files import atomic_write
 from grasp_studio.training.config import TrainConfig, output_paths
 from grasp_studio.training.objectives import make_loss, warmed_up_average
 

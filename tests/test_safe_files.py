@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from grasp_studio.files import atomic_write, atomic_write_bytes, atomic_write_text
+from grasp_studio.safe_files import atomic_write, atomic_write_bytes, atomic_write_text
 
 
 @pytest.fixture
@@ -121,3 +121,58 @@ def test_a_folder_or_a_file_parent_is_refused_in_one_line(tmp_path: Path) -> Non
     (tmp_path / "file").write_text("")
     with pytest.raises(GraspStudioError, match="parent of it is a file"):
         atomic_write_text(tmp_path / "file" / "plan.json", "x")
+
+
+def test_only_regular_files_are_replaced_and_free_names_are_claimed_atomically(
+    tmp_path: Path,
+) -> None:
+    """Devices, FIFOs, folders and symbolic links are refused and left as they were; an
+    exclusive write never replaces a file that appeared at its name after it was chosen."""
+    from grasp_studio.safe_files import NameTakenError, UnsafeTargetError
+
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    victim = atomic_write_text(tmp_path / "victim.txt", "keep me")
+    link = tmp_path / "link.txt"
+    link.symlink_to(victim)
+    targets = [fifo, link, tmp_path]
+    if os.access("/dev/null", os.W_OK):
+        targets.append(Path("/dev/null"))
+    for target in targets:
+        before = os.lstat(target)
+        with pytest.raises(UnsafeTargetError, match=r"folder|FIFO|symbolic link|device"):
+            atomic_write_bytes(target, b"zip")
+        after = os.lstat(target)
+        assert (after.st_mode, after.st_ino, after.st_rdev) == (
+            before.st_mode,
+            before.st_ino,
+            before.st_rdev,
+        )
+    assert victim.read_text() == "keep me" and link.is_symlink()
+
+    # Another writer takes the name while this one writes: its file stays, ours is refused.
+    chosen = tmp_path / "net-taught-1.safetensors"
+
+    def meanwhile_another_writer(temporary: Path) -> None:
+        temporary.write_bytes(b"ours")
+        chosen.write_bytes(b"theirs")
+
+    with pytest.raises(NameTakenError, match="never overwritten"):
+        atomic_write(chosen, meanwhile_another_writer, exclusive=True)
+    assert chosen.read_bytes() == b"theirs"
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []
+    assert atomic_write_bytes(tmp_path / "new.bin", b"x", exclusive=True).read_bytes() == b"x"
+
+
+def test_an_os_error_while_writing_names_the_file(tmp_path: Path) -> None:
+    import errno as errno_codes
+
+    from grasp_studio.safe_files import FileWriteError, is_disk_full
+
+    def disk_full(temporary: Path) -> None:
+        raise OSError(errno_codes.ENOSPC, "No space left on device")
+
+    target = tmp_path / "plan.npz"
+    with pytest.raises(FileWriteError, match=r"plan\.npz: cannot be written \(No space") as info:
+        atomic_write(target, disk_full)
+    assert is_disk_full(info.value) and not target.exists() and list(tmp_path.iterdir()) == []
