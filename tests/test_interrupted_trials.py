@@ -90,17 +90,20 @@ def test_the_log_refuses_an_earlier_run_without_resume_and_other_settings(tmp_pa
 
 
 def test_a_line_torn_by_a_kill_is_dropped_on_resume(tmp_path: Path) -> None:
+    from tests.test_folder_lock import _record
+
     out = tmp_path / "out"
     with TrialLog(out, {}, resume=False) as log:
-        log.write({"seed": 0})
-        log.write({"seed": 1})
+        log.write(_record(0))
+        log.write(_record(1))
     path = out / "trials.jsonl"
     path.write_text(path.read_text() + '{"seed": 2, "obj')  # killed mid-line
     with TrialLog(out, {}, resume=True) as log:
-        assert log.records == [{"seed": 0}, {"seed": 1}]
-        log.write({"seed": 2})
-    assert [json.loads(line)["seed"] for line in path.read_text().splitlines()] == [0, 1, 2]
-    path.write_text('{"seed": 0}\nnot json\n{"seed": 2}\n')
+        assert [r["seed"] for r in log.records] == [0, 1]
+        log.write(_record(2))
+    lines = path.read_text().splitlines()
+    assert [json.loads(line)["seed"] for line in lines] == [0, 1, 2]
+    path.write_text(f"{lines[0]}\nnot json\n{lines[2]}\n")
     with pytest.raises(GraspStudioError, match="line 2 is not a trial record"):
         TrialLog(out, {}, resume=True)
 

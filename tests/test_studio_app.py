@@ -22,6 +22,7 @@ from grasp_studio.objects import GraspObject, generate_object
 from grasp_studio.planner import GRIPPER_HITS_TABLE, START_BELOW_TABLE
 from grasp_studio.simulation import FAILURE_MODES, Replay
 from grasp_studio.studio import plan_view, playback
+from grasp_studio.studio.label_state import backups
 from grasp_studio.studio.networks import NetworkRegistry
 from grasp_studio.studio.selection import project_points
 from grasp_studio.studio.server import Studio, StudioConfig
@@ -359,7 +360,7 @@ def test_save_labels_names_backups_and_refusals(view: ClientView, monkeypatch) -
     assert path.is_file() and messages[-1][0] == "Labels saved"
     view.painter.clear()
     view.gui.save.value = True
-    assert path.with_name(path.name + ".bak").is_file()
+    assert len(backups(path)) == 1  # the previous version, kept
     view.painter.undo()
     assert view.session.labels.labels.any()
     view.session.load_labels(path)  # the cleared version

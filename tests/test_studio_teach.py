@@ -18,6 +18,7 @@ from grasp_studio.networks import build_network
 from grasp_studio.objects import generate_object, load_labels, save_object
 from grasp_studio.studio import StudioError
 from grasp_studio.studio.folder import MANIFEST
+from grasp_studio.studio.label_state import backups
 from grasp_studio.studio.networks import NetworkRegistry
 from grasp_studio.studio.server import Studio, StudioConfig
 from grasp_studio.studio.teach import prediction_labels
@@ -149,7 +150,7 @@ def test_next_previous_save_changed_labels_and_track_status(view: ClientView) ->
     assert view.gui.object.value == "bottle-0001.obj"
     saved = load_labels(view.studio.config.objects_dir / "bottle-0000.labels.npz")
     assert saved.labels[painted].all()
-    assert (view.studio.config.objects_dir / "bottle-0000.labels.npz.bak").is_file()
+    assert len(backups(view.studio.config.objects_dir / "bottle-0000.labels.npz")) == 1
     folder.step(1)
     assert view.gui.object.value == "cup-0000.obj"
     assert "○ **cup-0000.obj** · unlabelled" in view.gui.folder_list.content

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, Literal, NoReturn
 
 from grasp_studio.commands import DEFAULT_CHECKPOINT, JsonFlag
 from grasp_studio.errors import GraspStudioError
+from grasp_studio.folder_lock import FolderLock
 from grasp_studio.safe_files import atomic_write_text
 
 if TYPE_CHECKING:
@@ -369,6 +370,7 @@ def trials(
         raise GraspStudioError("--resume needs the --out folder of the run to complete")
     if out is not None and out.exists() and not out.is_dir():
         raise GraspStudioError(f"--out {out}: is a file, not a folder")
+    held = None if out is None else FolderLock(out, "trials")  # a second run is refused at once
     loaded = load_trial_objects(
         objects, size=size, per_category=per_category, split=split, checkpoint=checkpoint
     )
@@ -382,11 +384,11 @@ def trials(
     log = None
     completed: dict[int, TrialResult] = {}
     if out is not None:
-        from grasp_studio.simulation.trial_log import TrialLog
+        from grasp_studio.simulation.trial_log import TrialLog, objects_digest
 
         settings = {
             "command": "trials",
-            "objects": objects,
+            "objects": objects_digest(loaded),
             "n": n,
             "trials_per_object": trials_per_object,
             "per_category": per_category,
@@ -403,7 +405,7 @@ def trials(
             "graspable": graspable,
             "denoise": denoise,
         }
-        log = TrialLog(out, settings, resume=resume)
+        log = TrialLog(out, settings, resume=resume, lock=held)
         completed = _completed_trials(log.records, loaded, trials_per_object, seed)
 
     def keep(result: TrialResult) -> None:

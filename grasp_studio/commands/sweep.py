@@ -19,6 +19,7 @@ from grasp_studio.commands.simulation import (
     load_trial_objects,
 )
 from grasp_studio.errors import GraspStudioError
+from grasp_studio.folder_lock import FolderLock
 from grasp_studio.safe_files import atomic_write, atomic_write_text
 
 if TYPE_CHECKING:
@@ -83,17 +84,18 @@ def sweep(
     """
     if out.exists() and not out.is_dir():
         raise GraspStudioError(f"--out {out}: is a file, not a folder")
+    held = FolderLock(out, "sweep")  # a second run is refused at once
     loaded = load_trial_objects(objects, size=size, per_category=per_category)
     settings = [("density", v) for v in _float_list(density, "density")]
     settings += [("noise", v) for v in _float_list(noise, "noise")]
     if not settings:
         raise GraspStudioError("nothing to sweep: give --density and/or --noise values")
     _check_checkpoint(checkpoint)
-    from grasp_studio.simulation.trial_log import TrialLog
+    from grasp_studio.simulation.trial_log import TrialLog, objects_digest
 
     run_settings = {
         "command": "sweep",
-        "objects": objects,
+        "objects": objects_digest(loaded),
         "settings": settings,
         "trials_per_object": trials_per_object,
         "per_category": per_category,
@@ -108,7 +110,7 @@ def sweep(
     }
     rows: dict[str, list[dict[str, object]]] = {"density": [], "noise": []}
     interrupted = False
-    with TrialLog(out, run_settings, resume=resume) as log, _stop_on_interrupt() as stop:
+    with TrialLog(out, run_settings, resume=resume, lock=held) as log, _stop_on_interrupt() as stop:
         for knob, value in settings:
             config = _trial_config(
                 perception,

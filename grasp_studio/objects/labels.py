@@ -214,8 +214,10 @@ def save_labels(
     *,
     face_labels: np.ndarray | None = None,
     metadata: Mapping[str, object] | None = None,
+    exclusive: bool = False,
 ) -> Path:
-    """Write a label file atomically (temporary file, then rename).
+    """Write a label file atomically (temporary file, then rename; ``exclusive``: only if no
+    file is at ``path``, see :func:`grasp_studio.safe_files.atomic_write`).
 
     Args:
         path: Destination, conventionally ``<object stem>.labels.npz`` beside the object file.
@@ -242,7 +244,7 @@ def save_labels(
         raise ObjectLoadError(f"label metadata is not JSON-serialisable ({error})") from None
     buffer = io.BytesIO()
     np.savez_compressed(buffer, allow_pickle=False, **arrays)
-    return atomic_write_bytes(Path(path), buffer.getvalue())
+    return atomic_write_bytes(Path(path), buffer.getvalue(), exclusive=exclusive)
 
 
 def load_labels(path: str | Path) -> LabelFile:

@@ -2,22 +2,112 @@
 trial ends, so that an interrupted batch loses nothing and can be resumed.
 
 ``OUT/run.json`` holds the settings that shape the results; ``--resume`` continues a log only
-with the same settings, so a resumed batch gives the results of an uninterrupted one.
+with the same settings, so a resumed batch gives the results of an uninterrupted one. Every
+record carries the digest of those settings (``run``) and is type-checked when read back, so a
+record of another run (another checkpoint, planner, objects) or a hand-edited one is refused,
+not counted. Objects enter the settings by content (:func:`objects_digest`), not by path. The
+log holds the folder's lock (:class:`~grasp_studio.folder_lock.FolderLock`) while open.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
+
+import numpy as np
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.safe_files import atomic_write_text
+from grasp_studio.folder_lock import FolderLock
+from grasp_studio.safe_files import FileWriteError, atomic_write_text
+
+if TYPE_CHECKING:
+    from grasp_studio.objects import GraspObject
 
 TRIALS_FILE = "trials.jsonl"
 SETTINGS_FILE = "run.json"
+RUN_KEY = "run"
+
+_NUMBER = (int, float)
+# Field → allowed JSON types (bool is checked apart: it is an int to Python).
+_RECORD_FIELDS: dict[str, tuple[type, ...]] = {
+    "object_name": (str,),
+    "category": (str, type(None)),
+    "seed": (int,),
+    "success": (bool,),
+    "failure_mode": (str, type(None)),
+    "grasp": (dict, type(None)),
+    "placement": (dict,),
+    "n_points": (int,),
+    "timings": (dict,),
+}
+_OPTIONAL_FIELDS: dict[str, tuple[type, ...]] = {
+    "message": (str,),
+    "plan": (dict, type(None)),
+    "best_guess": (bool,),
+    "graspable_source": (str, type(None)),
+    "knob": (str,),
+    "value": _NUMBER,
+}
+
+
+def objects_digest(objects: Sequence[GraspObject]) -> str:
+    """SHA-256 of the objects' names, categories, geometry and labels, in order: what a
+    resumed batch must run on, wherever the files now lie."""
+    digest = hashlib.sha256()
+    for obj in objects:
+        digest.update(json.dumps([obj.name, obj.category, obj.size]).encode("utf-8"))
+        arrays = (
+            (obj.mesh.vertices, obj.mesh.faces) if obj.mesh is not None else (obj.points,)
+        ) + (obj.face_labels, obj.point_labels)
+        for array in arrays:
+            if array is None:
+                digest.update(b"none")
+            else:
+                data = np.ascontiguousarray(array)
+                digest.update(f"{data.dtype.str}{data.shape}".encode())
+                digest.update(data.tobytes())
+    return digest.hexdigest()
+
+
+def settings_digest(settings: Mapping[str, Any]) -> str:
+    """The stamp of a run's records: a digest of its settings."""
+    canonical = json.dumps(settings, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode("utf-8")).hexdigest()[:16]
+
+
+def check_record(record: Mapping[str, Any], stamp: str) -> None:
+    """Check one record's fields and types, and that this run (``stamp``) wrote it.
+
+    Raises:
+        ValueError: the problem, in a few words.
+    """
+    if record.get(RUN_KEY) != stamp:
+        raise ValueError(
+            "written by another run (other settings, checkpoint, planner or objects)"
+            if RUN_KEY in record
+            else "not stamped with its run (written by an older version or by hand)"
+        )
+    for fields, required in ((_RECORD_FIELDS, True), (_OPTIONAL_FIELDS, False)):
+        for name, types in fields.items():
+            if name not in record:
+                if required:
+                    raise ValueError(f"no {name!r}")
+                continue
+            value = record[name]
+            is_bool = isinstance(value, bool)
+            if not isinstance(value, types) or (is_bool and bool not in types):
+                raise ValueError(f"{name!r} is {value!r}, not of type {types[0].__name__}")
+    for name in ("placement", "timings"):
+        if not all(
+            isinstance(v, _NUMBER) and not isinstance(v, bool) for v in record[name].values()
+        ):
+            raise ValueError(f"{name!r} holds a value that is not a number")
+    if record["n_points"] < 0:
+        raise ValueError("'n_points' is negative")
 
 
 def prepare_output_folder(folder: Path) -> Path:
@@ -37,11 +127,12 @@ def prepare_output_folder(folder: Path) -> Path:
     return folder
 
 
-def _read_records(path: Path) -> list[dict[str, Any]]:
+def _read_records(path: Path, stamp: str) -> list[dict[str, Any]]:
     """The records of a trials log; a last line torn by a kill is dropped from the file.
 
     Raises:
-        GraspStudioError: a damaged line other than the last.
+        GraspStudioError: a damaged line other than the last, or a record that fails
+            :func:`check_record`.
     """
     text = path.read_text(encoding="utf-8", errors="replace")
     lines = text.split("\n")
@@ -58,6 +149,13 @@ def _read_records(path: Path) -> list[dict[str, Any]]:
                 break
             raise GraspStudioError(
                 f"{path}: line {number} is not a trial record ({error})"
+            ) from None
+        try:
+            check_record(record, stamp)
+        except ValueError as error:
+            raise GraspStudioError(
+                f"--resume: {path} line {number} is not a trial of this run ({error}); "
+                "use another --out"
             ) from None
         records.append(record)
     if text and not text.endswith("\n"):
@@ -77,53 +175,77 @@ class TrialLog:
         records: The records already in the log (from an earlier, interrupted run).
     """
 
-    def __init__(self, folder: Path, settings: Mapping[str, Any], *, resume: bool) -> None:
+    def __init__(
+        self,
+        folder: Path,
+        settings: Mapping[str, Any],
+        *,
+        resume: bool,
+        lock: FolderLock | None = None,
+    ) -> None:
         """Open the log of ``folder`` for a batch run with ``settings``.
 
+        ``lock``: the folder's lock if the command took it already (the log releases it on
+        :meth:`close`); else the log takes it.
+
         Raises:
+            FolderBusyError: another run holds the folder.
             GraspStudioError: ``folder`` is a file; it holds trials of a run and ``resume`` is
                 off; ``resume`` is on and its settings differ (or it has none).
         """
         self.folder = prepare_output_folder(folder)
-        self.path = folder / TRIALS_FILE
-        settings_path = folder / SETTINGS_FILE
-        wanted = json.loads(json.dumps(dict(settings)))
-        self.records: list[dict[str, Any]] = []
-        if resume and self.path.is_file():
-            try:
-                recorded = json.loads(settings_path.read_text(encoding="utf-8"))
-            except (OSError, ValueError):
-                raise GraspStudioError(
-                    f"--resume: {settings_path} is missing or damaged, so the settings of "
-                    f"{self.path} are unknown"
-                ) from None
-            changed = sorted(k for k in {*recorded, *wanted} if recorded.get(k) != wanted.get(k))
-            if changed:
-                shown = ", ".join(
-                    f"{k} {recorded.get(k)!r} → {wanted.get(k)!r}" for k in changed[:3]
+        self._lock = lock or FolderLock(folder, str(settings.get("command", "a batch")))
+        try:
+            self.path = folder / TRIALS_FILE
+            settings_path = folder / SETTINGS_FILE
+            wanted = json.loads(json.dumps(dict(settings)))
+            self.stamp = settings_digest(wanted)
+            self.records: list[dict[str, Any]] = []
+            if resume and self.path.is_file():
+                try:
+                    recorded = json.loads(settings_path.read_text(encoding="utf-8"))
+                except (OSError, ValueError):
+                    raise GraspStudioError(
+                        f"--resume: {settings_path} is missing or damaged, so the settings of "
+                        f"{self.path} are unknown"
+                    ) from None
+                changed = sorted(
+                    k for k in {*recorded, *wanted} if recorded.get(k) != wanted.get(k)
                 )
+                if changed:
+                    shown = ", ".join(
+                        f"{k} {recorded.get(k)!r} → {wanted.get(k)!r}" for k in changed[:3]
+                    )
+                    raise GraspStudioError(
+                        f"--resume: {self.path} was run with other settings ({shown}); resume with "
+                        "the same ones or use another --out"
+                    )
+                self.records = _read_records(self.path, self.stamp)
+            elif self.path.is_file() and self.path.stat().st_size > 0:
                 raise GraspStudioError(
-                    f"--resume: {self.path} was run with other settings ({shown}); resume with "
-                    "the same ones or use another --out"
+                    f"{self.path} holds the trials of an earlier run: --resume to complete it, or "
+                    "another --out"
                 )
-            self.records = _read_records(self.path)
-        elif self.path.is_file() and self.path.stat().st_size > 0:
-            raise GraspStudioError(
-                f"{self.path} holds the trials of an earlier run: --resume to complete it, or "
-                "another --out"
-            )
-        atomic_write_text(settings_path, json.dumps(wanted, indent=1))
-        self._file: TextIO = self.path.open("a" if self.records else "w", encoding="utf-8")
+            atomic_write_text(settings_path, json.dumps(wanted, indent=1))
+            self._file: TextIO = self.path.open("a" if self.records else "w", encoding="utf-8")
+        except BaseException:
+            self._lock.release()
+            raise
 
     def write(self, record: Mapping[str, Any]) -> None:
-        """Append one record as a line, on disk before this returns."""
-        self._file.write(json.dumps(record, separators=(",", ":")) + "\n")
-        self._file.flush()
-        os.fsync(self._file.fileno())
+        """Append one record (stamped with this run) as a line, on disk before this returns."""
+        stamped = {**record, RUN_KEY: self.stamp}
+        try:
+            self._file.write(json.dumps(stamped, separators=(",", ":")) + "\n")
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        except OSError as error:
+            raise FileWriteError(self.path, error) from None
 
     def close(self) -> None:
-        """Close the log."""
+        """Close the log and give the folder's lock up."""
         self._file.close()
+        self._lock.release()
 
     def __enter__(self) -> TrialLog:
         return self

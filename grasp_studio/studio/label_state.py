@@ -3,22 +3,28 @@
 :class:`LabelState` holds one graspable flag per point. Every change happens inside a stroke
 (a brush drag from press to release, or one box select / invert / clear); a stroke is one undo
 step. Saving goes through :func:`grasp_studio.objects.save_labels` (atomic); before an existing
-file is replaced it is kept as ``<file>.bak``, so a save always has a way back.
+file is replaced it is kept as ``<file>.<time>.bak`` (the newest :data:`MAX_BACKUPS` of them),
+so a save always has a way back, also to the versions before the last.
 """
 
 from __future__ import annotations
 
+import datetime
+import hashlib
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.safe_files import atomic_write_bytes
+from grasp_studio.safe_files import NameTakenError, atomic_write_bytes
 
 # Enough history for a long labelling session; a stroke stores only the points it changed.
 MAX_UNDO_STEPS = 500
+# Previous versions kept per label file: a day of saves by hand, a few megabytes each at most.
+MAX_BACKUPS = 20
 
 
 @dataclass(frozen=True)
@@ -163,10 +169,39 @@ def user_labels_dir() -> Path:
     return Path(base) / "grasp_studio" / "labels"
 
 
+def file_version(path: Path) -> str | None:
+    """SHA-256 of a file's bytes (None if there is no file): what a tab saw when it read it."""
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except FileNotFoundError:
+        return None
+
+
+def backups(path: Path) -> list[Path]:
+    """The kept previous versions of ``path``, oldest first."""
+    pattern = re.compile(rf"{re.escape(path.name)}\.\d{{8}}T\d{{12}}(-\d+)?\.bak")
+    try:
+        found = [p for p in path.parent.iterdir() if pattern.fullmatch(p.name)]
+    except OSError:
+        return []
+    return sorted(found, key=lambda p: p.name.split(".")[-2].split("-"))
+
+
 def keep_backup(path: Path) -> Path | None:
-    """Before ``path`` is replaced, copy it to ``<path>.bak`` (atomically); returns the backup."""
+    """Before ``path`` is replaced, copy it to ``<path>.<time>.bak`` (atomically, never over
+    another backup); the oldest beyond :data:`MAX_BACKUPS` are removed. Returns the backup."""
     if not path.is_file():
         return None
-    backup = path.with_name(path.name + ".bak")
-    atomic_write_bytes(backup, path.read_bytes())
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%S%f")
+    data = path.read_bytes()
+    for attempt in range(100):
+        suffix = "" if attempt == 0 else f"-{attempt}"
+        backup = path.with_name(f"{path.name}.{stamp}{suffix}.bak")
+        try:
+            atomic_write_bytes(backup, data, exclusive=True)
+            break
+        except NameTakenError:
+            continue
+    for old in backups(path)[:-MAX_BACKUPS]:
+        old.unlink(missing_ok=True)
     return backup

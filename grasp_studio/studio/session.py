@@ -8,6 +8,7 @@ knobs), the painted labels and their files, the latest pipeline result and the r
 from __future__ import annotations
 
 import tempfile
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +28,7 @@ from grasp_studio.objects.records import GraspObject, check_name, default_label_
 from grasp_studio.studio import StudioError
 from grasp_studio.studio.label_state import (
     LabelState,
+    file_version,
     keep_backup,
     user_labels_dir,
     writable_folder,
@@ -99,6 +101,26 @@ class PipelineRequest:
     plan_labels: np.ndarray | None = None
 
 
+class LabelConflictError(StudioError):
+    """The label file changed on disk since this tab read or wrote it (another tab saved).
+
+    Attributes:
+        path: The label file.
+    """
+
+    def __init__(self, path: Path) -> None:
+        super().__init__(
+            f"{path.name} was saved elsewhere (another tab?) since this tab loaded it; "
+            "reload it, keep yours, or save yours as a copy"
+        )
+        self.path = path
+
+
+# The tabs of one server share the label files: a version check and the write it guards are
+# one step for all of them.
+_SAVE_LOCK = threading.Lock()
+
+
 class StudioSession:
     """What one browser tab works on.
 
@@ -140,6 +162,8 @@ class StudioSession:
         self.trial_outcomes: list[bool] = []
         self.trial_generation = 0
         self._autosaved_revision = 0
+        # Label file → the version (hash) this tab last read or wrote there.
+        self._seen: dict[Path, str | None] = {}
 
     # --- object and sampling -------------------------------------------------------------
 
@@ -153,6 +177,7 @@ class StudioSession:
         self.labels = LabelState(initial)
         self._autosaved_revision = 0
         saved = self.label_path()
+        self._seen = {saved: file_version(saved)}
         if saved.is_file():
             self.load_labels(saved)
             self.labels = LabelState(self.labels.labels)  # the loaded file is the starting point
@@ -282,7 +307,7 @@ class StudioSession:
         """The autosave file; never the user's own label file."""
         return self.labels_dir / "autosave" / self.label_path().name
 
-    def _write_labels(self, path: Path) -> Path:
+    def _write_labels(self, path: Path, *, exclusive: bool = False) -> Path:
         obj = self.require_object()
         metadata = {
             "object": obj.name,
@@ -292,19 +317,64 @@ class StudioSession:
             "saved_at": time.time(),
             "geometry": geometry_fingerprint(obj),  # what the labels belong to
         }
-        return save_labels(path, self.base_points, self.labels.labels, metadata=metadata)
+        return save_labels(
+            path, self.base_points, self.labels.labels, metadata=metadata, exclusive=exclusive
+        )
 
-    def save_labels(self, name: str | None = None) -> tuple[Path, Path | None]:
-        """Save the labels (atomically); an existing file is kept as ``.bak`` first.
+    def save_labels(
+        self, name: str | None = None, *, overwrite: bool = False
+    ) -> tuple[Path, Path | None]:
+        """Save the labels (atomically); an existing file is kept as a ``.bak`` first.
+
+        Args:
+            name: Optional label-set name (see :meth:`label_path`).
+            overwrite: Replace the file even if it changed since this tab read it.
 
         Returns:
             ``(path written, backup path or None)``.
+
+        Raises:
+            LabelConflictError: the file changed since this tab read or wrote it (or, never
+                read here, exists), and ``overwrite`` is off.
         """
         path = self.label_path(name)
-        backup = keep_backup(path)
-        self._write_labels(path)
+        with _SAVE_LOCK:
+            current = file_version(path)
+            if not overwrite and current is not None and current != self._seen.get(path):
+                raise LabelConflictError(path)
+            backup = keep_backup(path)
+            self._write_labels(path)
+            self._seen[path] = file_version(path)
         self.labels.mark_saved()
         return path, backup
+
+    def save_labels_copy(self, name: str | None = None) -> Path:
+        """Save the labels under the first free ``<name>-copy-<k>`` label-set name (claimed
+        atomically: never over another file)."""
+        from grasp_studio.safe_files import NameTakenError
+
+        for k in range(1, 1000):
+            copy = f"{name}-copy-{k}" if name else f"copy-{k}"
+            path = self.label_path(copy)
+            if path.exists():
+                continue
+            try:
+                self._write_labels(path, exclusive=True)
+            except NameTakenError:
+                continue
+            self._seen[path] = file_version(path)
+            return path
+        raise StudioError(f"{self.label_path(name).name}: no free name for a copy")
+
+    def reload_labels(self, name: str | None = None) -> Path:
+        """Load the label file as it is on disk now (one undoable step: this tab's labels
+        stay in the undo history), and take that version as the one seen."""
+        path = self.label_path(name)
+        version = file_version(path)
+        self.load_labels(path)
+        self._seen[path] = version
+        self.labels.mark_saved()
+        return path
 
     def autosave(self) -> Path | None:
         """Write the autosave file if the labels changed since the last autosave."""
