@@ -15,13 +15,13 @@ from typing import Any
 
 import torch
 from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file, save
 
 from grasp_studio.archives import ArchiveError, check_safetensors
 from grasp_studio.dataset import GraspDataset, Split
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.networks import ARCHITECTURES, MAX_LEVELS, Architecture, GraspNet, build_network
-from grasp_studio.safe_files import atomic_write
+from grasp_studio.safe_files import atomic_write_bytes
 
 METADATA_KEY = "grasp_studio"
 FORMAT_VERSION = 1
@@ -162,9 +162,9 @@ def save_checkpoint(
     check_finite_weights(path, model)
     tensors = {name: t.detach().to("cpu").contiguous() for name, t in model.state_dict().items()}
     metadata = {METADATA_KEY: info.to_json()}
-    return atomic_write(
-        path, lambda temporary: save_file(tensors, str(temporary), metadata), exclusive=exclusive
-    )
+    # Serialised in memory: a full disk then fails in our write (an OSError, named), not
+    # inside the library (a message without the file's name).
+    return atomic_write_bytes(path, save(tensors, metadata), exclusive=exclusive)
 
 
 def read_checkpoint_info(path: str | Path) -> CheckpointInfo:

@@ -19,7 +19,7 @@ import os
 import re
 import stat
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from grasp_studio.errors import GraspStudioError
@@ -212,6 +212,42 @@ def atomic_write_bytes(path: str | Path, data: bytes, *, exclusive: bool = False
 def atomic_write_text(path: str | Path, text: str, *, exclusive: bool = False) -> Path:
     """:func:`atomic_write_bytes` of ``text`` encoded as UTF-8."""
     return atomic_write_bytes(path, text.encode("utf-8"), exclusive=exclusive)
+
+
+def atomic_write_all(files: Sequence[tuple[str | Path, bytes]]) -> list[Path]:
+    """Write several files all or none: every temporary file is written and flushed first
+    (a full disk stops it there, with nothing in place), then each is renamed to its name.
+
+    Raises:
+        UnsafeTargetError, FileWriteError, GraspStudioError: as :func:`atomic_write`.
+    """
+    staged: list[tuple[Path, Path]] = []
+    try:
+        for name, data in files:
+            path = Path(name)
+            check_replaceable(path)
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+            except (FileExistsError, NotADirectoryError):
+                raise GraspStudioError(f"{path}: a parent of it is a file, not a folder") from None
+            temporary = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp")
+            staged.append((temporary, path))
+            try:
+                with open(temporary, "xb") as file:
+                    file.write(data)
+                    file.flush()
+                    os.fsync(file.fileno())
+            except OSError as error:
+                raise FileWriteError(path, error) from None
+        for temporary, path in staged:
+            try:
+                _publish(temporary, path, exclusive=False)
+            except OSError as error:
+                raise FileWriteError(path, error) from None
+    finally:
+        for temporary, _ in staged:
+            temporary.unlink(missing_ok=True)
+    return [path for _, path in staged]
 
 
 def is_disk_full(error: BaseException) -> bool:

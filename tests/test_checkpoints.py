@@ -119,12 +119,15 @@ def test_metadata_fields_of_the_wrong_type_or_range_are_refused(
 def test_a_failed_save_leaves_neither_file_nor_temporary(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    def half_written(tensors: dict, filename: str, metadata: dict) -> None:
-        Path(filename).write_bytes(b"half")
-        raise OSError("disk full")
+    import errno
 
-    monkeypatch.setattr("grasp_studio.checkpoints.save_file", half_written)
-    with pytest.raises(OSError, match="disk full"):
+    from grasp_studio.safe_files import FileWriteError
+
+    def disk_full(descriptor: int) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr("grasp_studio.safe_files.os.fsync", disk_full)
+    with pytest.raises(FileWriteError, match=r"net\.safetensors: cannot be written \(No space"):
         _small_checkpoint(tmp_path / "net.safetensors")
     assert list(tmp_path.iterdir()) == []
 

@@ -20,6 +20,7 @@ import hashlib
 import io
 import json
 import math
+import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
@@ -34,7 +35,7 @@ from grasp_studio.objects.records import (
     ObjectLoadError,
     check_name,
 )
-from grasp_studio.safe_files import atomic_write_bytes
+from grasp_studio.safe_files import atomic_write_all, atomic_write_bytes
 from grasp_studio.voxelize import GRID_RESOLUTION, check_points, voxelize_points
 
 # Label points may lie up to this many voxels from the object's surface and still count as
@@ -233,6 +234,18 @@ def save_labels(
         ObjectLoadError: wrong shapes, non-boolean labels, metadata that is not JSON.
         VoxelizeError: points of the wrong shape or with NaN (also a GraspStudioError).
     """
+    data = label_file_bytes(points, labels, face_labels=face_labels, metadata=metadata)
+    return atomic_write_bytes(Path(path), data, exclusive=exclusive)
+
+
+def label_file_bytes(
+    points: np.ndarray,
+    labels: np.ndarray,
+    *,
+    face_labels: np.ndarray | None = None,
+    metadata: Mapping[str, object] | None = None,
+) -> bytes:
+    """The bytes of the label file :func:`save_labels` writes (same arguments, same errors)."""
     points = check_points(points, name="label points")
     labels = _bool_vector(labels, len(points), "labels")
     arrays: dict[str, np.ndarray] = {"points": points, "labels": labels}
@@ -244,7 +257,7 @@ def save_labels(
         raise ObjectLoadError(f"label metadata is not JSON-serialisable ({error})") from None
     buffer = io.BytesIO()
     np.savez_compressed(buffer, allow_pickle=False, **arrays)
-    return atomic_write_bytes(Path(path), buffer.getvalue(), exclusive=exclusive)
+    return buffer.getvalue()
 
 
 def load_labels(path: str | Path) -> LabelFile:
@@ -370,28 +383,29 @@ def save_object(
         data = data.encode()
     if not isinstance(data, bytes):  # trimesh answers a dict of files for some formats
         raise ObjectLoadError(f"{obj.name}: a .{file_type} export is several files, not one")
-    mesh_path = atomic_write_bytes(folder / f"{obj.name}.{file_type}", data)
+    mesh_path = folder / f"{obj.name}.{file_type}"
     if obj.face_labels is None:
-        return mesh_path, None
+        return atomic_write_bytes(mesh_path, data), None
     points, labels = obj.sample_points(label_points, seed=0)
     assert labels is not None  # the face labels label every sample
     # The fingerprint of the mesh as it will be loaded: reading a file merges duplicate
     # vertices, so the object in memory may count more than its file gives back.
     from grasp_studio.objects.loading import load_object
 
+    with tempfile.TemporaryDirectory() as scratch:
+        loaded = Path(scratch) / mesh_path.name
+        loaded.write_bytes(data)
+        geometry = geometry_fingerprint(load_object(loaded, size=obj.size, labels=None))
     metadata = {
         "name": obj.name,
         "category": obj.category,
         "size": obj.size,
         "source": obj.source,
         "graspable_parts": obj.graspable_parts,
-        "geometry": geometry_fingerprint(load_object(mesh_path, size=obj.size, labels=None)),
+        "geometry": geometry,
     }
-    label_path = save_labels(
-        folder / f"{obj.name}.labels.npz",
-        points,
-        labels,
-        face_labels=obj.face_labels,
-        metadata=metadata,
-    )
+    label_path = folder / f"{obj.name}.labels.npz"
+    label_data = label_file_bytes(points, labels, face_labels=obj.face_labels, metadata=metadata)
+    # Both or neither: a mesh without its labels would load as an unlabelled object.
+    atomic_write_all([(label_path, label_data), (mesh_path, data)])
     return mesh_path, label_path

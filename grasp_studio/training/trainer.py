@@ -24,6 +24,7 @@ Files written for ``out = checkpoints/NAME``:
 from __future__ import annotations
 
 import csv
+import io
 import math
 import pickle
 import time
@@ -48,7 +49,7 @@ from grasp_studio.errors import GraspStudioError
 from grasp_studio.evaluation import iou_per_object, mean_over_categories
 from grasp_studio.networks import GraspNet, build_network
 from grasp_studio.predict import Precision, resolve_device, to_channels_last_3d, use_bf16
-from grasp_studio.safe_files import atomic_write
+from grasp_studio.safe_files import FileWriteError, atomic_write_bytes
 from grasp_studio.training.config import TrainConfig, output_paths
 from grasp_studio.training.objectives import make_loss, warmed_up_average
 
@@ -246,7 +247,9 @@ class Trainer:
             "data_sha256": self.data.sha256,
             "split": self.split.to_dict(),
         }
-        atomic_write(self.paths["state"], lambda temporary: torch.save(state, temporary))
+        buffer = io.BytesIO()  # serialised first: a full disk fails in our write, named
+        torch.save(state, buffer)
+        atomic_write_bytes(self.paths["state"], buffer.getvalue())
 
     def resume(self) -> None:
         """Continue from ``NAME.state.pt``.
@@ -411,11 +414,14 @@ class Trainer:
         )
 
     def _write_log(self, records: list[EpochRecord], *, append: bool) -> None:
-        with self.paths["log"].open("a" if append else "w", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=LOG_FIELDS)
-            if not append:
-                writer.writeheader()
-            writer.writerows(asdict(r) for r in records)
+        try:
+            with self.paths["log"].open("a" if append else "w", newline="") as handle:
+                writer = csv.DictWriter(handle, fieldnames=LOG_FIELDS)
+                if not append:
+                    writer.writeheader()
+                writer.writerows(asdict(r) for r in records)
+        except OSError as error:
+            raise FileWriteError(self.paths["log"], error) from None
 
     def _append_log(self, record: EpochRecord) -> None:
         append = self.paths["log"].exists() and self.epoch > 1
