@@ -13,6 +13,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
 import struct
 import zipfile
 import zlib
@@ -31,6 +32,11 @@ DATASET_MEMBER_LIMIT = 256 * 2**20
 LABEL_MEMBER_LIMIT = 128 * 2**20
 # The shipped networks weigh 5 to 6 MB.
 CHECKPOINT_LIMIT = 256 * 2**20
+# A checkpoint's header: a few hundred tensor entries and the training record (its label
+# file list included) take well under a megabyte.
+SAFETENSORS_HEADER_LIMIT = 16 * 2**20
+# JSON headers nest a handful of levels; the parser recurses once per level.
+MAX_JSON_DEPTH = 64
 _READ_CHUNK = 2**20
 
 
@@ -157,40 +163,84 @@ def load_npz(path: str | Path, *, limit: int = LABEL_MEMBER_LIMIT) -> dict[str, 
     return arrays
 
 
-def check_safetensors(path: str | Path, *, limit: int = CHECKPOINT_LIMIT) -> None:
-    """Check a safetensors file's declared tensor bytes against ``limit`` and its file size
-    before the library allocates them.
+def _refuse_constant(name: str) -> float:
+    raise ValueError(f"{name} is not a JSON number")
+
+
+def strict_json(text: str | bytes, *, max_depth: int = MAX_JSON_DEPTH) -> object:
+    """``json.loads`` of an untrusted header: nesting deeper than ``max_depth`` (checked
+    before parsing: the parser recurses) and ``Infinity`` / ``NaN`` are refused.
 
     Raises:
-        ArchiveError: an unreadable header, or tensors declared larger than ``limit`` or than
-            the file holds.
+        ValueError: damaged JSON, too deep, or a non-finite number.
+    """
+    if isinstance(text, bytes):
+        text = text.decode("utf-8")
+    # Brackets inside strings do not nest: strip the strings, then count.
+    depth = deepest = 0
+    for match in re.finditer(r"[\[\]{}]", re.sub(r'"(?:[^"\\]|\\.)*"', "", text)):
+        if match.group() in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+            if deepest > max_depth:
+                raise ValueError(f"nested deeper than {max_depth} levels")
+        else:
+            depth -= 1
+    return json.loads(text, parse_constant=_refuse_constant)
+
+
+def _whole(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def check_safetensors(path: str | Path, *, limit: int = CHECKPOINT_LIMIT) -> dict[str, object]:
+    """Check a safetensors file's header (size, nesting, number types, each tensor's dtype,
+    shape and offsets) and its declared tensor bytes against ``limit`` and its file size
+    before the library allocates them.
+
+    Returns:
+        The header: tensor name → ``{"dtype", "shape", "data_offsets"}``, and
+        ``__metadata__``.
+
+    Raises:
+        ArchiveError: an unreadable or malformed header, or tensors declared larger than
+            ``limit`` or than the file holds.
     """
     path = Path(path)
     try:
         with path.open("rb") as file:
             size = path.stat().st_size
             (header_length,) = struct.unpack("<Q", file.read(8).ljust(8, b"\0"))
-            if header_length > min(size - 8, limit):
+            if header_length > min(size - 8, limit, SAFETENSORS_HEADER_LIMIT):
                 raise ArchiveError(
                     f"{path}: not a safetensors file (a {describe_size(header_length)} header "
                     f"in a {describe_size(size)} file)"
                 )
-            header = json.loads(file.read(header_length))
+            header = strict_json(file.read(header_length))
     except (OSError, ValueError, UnicodeDecodeError) as error:
         raise ArchiveError(f"{path}: not a readable safetensors checkpoint ({error})") from None
     if not isinstance(header, dict):
         raise ArchiveError(f"{path}: not a safetensors file (its header is not an object)")
-    try:
-        declared = max(
-            (
-                int(entry["data_offsets"][1])
-                for name, entry in header.items()
-                if name != "__metadata__" and isinstance(entry, dict) and "data_offsets" in entry
-            ),
-            default=0,
-        )
-    except (TypeError, ValueError, IndexError, KeyError) as error:
-        raise ArchiveError(f"{path}: damaged safetensors header ({error})") from None
+    declared = 0
+    for name, entry in header.items():
+        if name == "__metadata__":
+            if not isinstance(entry, dict) or not all(isinstance(v, str) for v in entry.values()):
+                raise ArchiveError(f"{path}: damaged safetensors header (__metadata__)")
+            continue
+        offsets = entry.get("data_offsets") if isinstance(entry, dict) else None
+        shape = entry.get("shape") if isinstance(entry, dict) else None
+        if not (
+            isinstance(entry, dict)
+            and isinstance(entry.get("dtype"), str)
+            and isinstance(shape, list)
+            and all(_whole(n) for n in shape)
+            and isinstance(offsets, list)
+            and len(offsets) == 2
+            and all(_whole(n) for n in offsets)
+            and offsets[0] <= offsets[1]
+        ):
+            raise ArchiveError(f"{path}: damaged safetensors header (tensor {name[:60]!r})")
+        declared = max(declared, offsets[1])
     if declared > limit:
         raise _too_large(str(path), "declares tensors of", declared, limit)
     if declared > size - 8 - header_length:
@@ -198,3 +248,4 @@ def check_safetensors(path: str | Path, *, limit: int = CHECKPOINT_LIMIT) -> Non
             f"{path}: truncated checkpoint (declares {describe_size(declared)} of tensors, "
             f"holds {describe_size(size - 8 - header_length)})"
         )
+    return header

@@ -17,7 +17,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save
 
-from grasp_studio.archives import ArchiveError, check_safetensors
+from grasp_studio.archives import ArchiveError, check_safetensors, strict_json
 from grasp_studio.dataset import GraspDataset, Split
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.networks import ARCHITECTURES, MAX_LEVELS, Architecture, GraspNet, build_network
@@ -81,7 +81,7 @@ class CheckpointInfo:
                 of this package has (unknown architecture, widths or levels out of range).
             TypeError: a required field is missing.
         """
-        data = json.loads(text)
+        data = strict_json(text)
         if not isinstance(data, dict):
             raise ValueError(f"expected a JSON object, got {type(data).__name__}")
         known = {name for name in cls.__dataclass_fields__}
@@ -167,32 +167,59 @@ def save_checkpoint(
     return atomic_write_bytes(path, save(tensors, metadata), exclusive=exclusive)
 
 
+def _read_header(path: Path) -> tuple[dict[str, Any], CheckpointInfo]:
+    """The checked safetensors header and the metadata it carries."""
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file")
+    try:
+        header = check_safetensors(path)  # sizes, depth, numbers checked before allocating
+    except ArchiveError as error:
+        raise CheckpointError(str(error)) from None
+    metadata = header.get("__metadata__") or {}
+    assert isinstance(metadata, dict)  # checked by check_safetensors
+    if METADATA_KEY not in metadata:
+        raise CheckpointError(f"{path}: safetensors file without grasp_studio metadata")
+    try:
+        return header, CheckpointInfo.from_json(metadata[METADATA_KEY])
+    except (ValueError, TypeError) as error:
+        raise CheckpointError(f"{path}: damaged grasp_studio metadata ({error})") from None
+
+
 def read_checkpoint_info(path: str | Path) -> CheckpointInfo:
     """Read only the metadata of a checkpoint.
 
     Raises:
         CheckpointError: missing file, not a safetensors file, or no grasp_studio metadata.
     """
-    from safetensors import safe_open
+    return _read_header(Path(path))[1]
 
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint file")
+
+def _check_declared_shapes(path: Path, header: dict[str, Any], info: CheckpointInfo) -> None:
+    """Compare the tensors the header declares with those of the network it names, built
+    without memory (torch's meta device): a lying width is refused before it is allocated."""
     try:
-        check_safetensors(path)  # sizes checked before the library allocates them
-    except ArchiveError as error:
-        raise CheckpointError(str(error)) from None
-    try:
-        with safe_open(str(path), framework="pt") as handle:
-            metadata = handle.metadata() or {}
-    except (SafetensorError, OSError, ValueError) as error:
-        raise CheckpointError(f"{path}: not a readable safetensors checkpoint ({error})") from None
-    if METADATA_KEY not in metadata:
-        raise CheckpointError(f"{path}: safetensors file without grasp_studio metadata")
-    try:
-        return CheckpointInfo.from_json(metadata[METADATA_KEY])
-    except (ValueError, TypeError) as error:
-        raise CheckpointError(f"{path}: damaged grasp_studio metadata ({error})") from None
+        with torch.device("meta"):
+            skeleton = build_network(
+                info.architecture, base_width=info.base_width, levels=info.levels
+            )
+    except (RuntimeError, ValueError, TypeError, OverflowError) as error:
+        raise CheckpointError(f"{path}: cannot build its network ({first_line(error)})") from None
+    expected = {name: list(t.shape) for name, t in skeleton.state_dict().items()}
+    declared = {name: e["shape"] for name, e in header.items() if name != "__metadata__"}
+    if expected == declared:
+        return
+    missing = sorted(set(expected) - set(declared))
+    unexpected = sorted(set(declared) - set(expected))
+    wrong = [n for n in expected if n in declared and expected[n] != declared[n]]
+    detail = (
+        f"{wrong[0]} is {declared[wrong[0]]}, expected {expected[wrong[0]]}"
+        if wrong
+        else f"missing {missing[:2]}, unexpected {unexpected[:2]}"
+    )
+    raise CheckpointError(
+        f"{path}: weights do not match a {info.architecture} network of width "
+        f"{info.base_width} and {info.levels} levels ({detail})"
+    )
 
 
 def load_checkpoint(
@@ -203,7 +230,9 @@ def load_checkpoint(
     Raises:
         CheckpointError: corrupt or truncated file, or weights that do not fit the network.
     """
-    info = read_checkpoint_info(path)
+    path = Path(path)
+    header, info = _read_header(path)
+    _check_declared_shapes(path, header, info)
     try:
         tensors = load_file(str(path), device="cpu")
     except (SafetensorError, OSError, ValueError) as error:

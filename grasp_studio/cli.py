@@ -19,8 +19,9 @@ def _commands() -> dict[str, Callable[..., Any]]:
         studio,
         sweep,
     )
+    from grasp_studio.option_checks import checked
 
-    return {
+    commands: dict[str, Callable[..., Any]] = {
         "train": learning.train,
         "eval": learning.eval_,
         "finetune": finetune.finetune,
@@ -31,6 +32,7 @@ def _commands() -> dict[str, Callable[..., Any]]:
         "plan": planning.plan,
         "bench": planning.bench,
     }
+    return {name: checked(command) for name, command in commands.items()}  # shared bounds
 
 
 def main(argv: Sequence[str] | None = None) -> None:

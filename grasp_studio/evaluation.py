@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from grasp_studio.dataset import GraspDataset
+from grasp_studio.errors import GraspStudioError
 from grasp_studio.predict import DEFAULT_THRESHOLD, Predictor
 
 
@@ -130,7 +131,13 @@ def evaluate(
     threshold: float = DEFAULT_THRESHOLD,
     batch_size: int = 16,
 ) -> EvaluationResult:
-    """Run ``predictor`` on every model of ``dataset`` and score it."""
+    """Run ``predictor`` on every model of ``dataset`` and score it.
+
+    Raises:
+        GraspStudioError: ``dataset`` holds no model (there is nothing to score).
+    """
+    if len(dataset) == 0:
+        raise GraspStudioError(f"{dataset.source}: no models to evaluate (an empty selection)")
     probabilities = predict_probabilities(predictor, dataset, batch_size=batch_size)
     return evaluate_probabilities(probabilities, dataset, threshold=threshold)
 

@@ -35,6 +35,7 @@ import numpy as np
 
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.label_sets import label_sets_dataset, load_eval_data, load_label_sets
+from grasp_studio.option_checks import check_seed, check_threads
 
 if TYPE_CHECKING:
     from torch import nn
@@ -98,7 +99,10 @@ class FinetuneConfig:
             (self.steps >= 1, f"steps must be at least 1, got {self.steps}"),
             (self.max_seconds >= 0, f"max_seconds must be >= 0, got {self.max_seconds}"),
             (self.batch_size >= 2, f"batch_size must be at least 2, got {self.batch_size}"),
-            (self.learning_rate > 0, f"learning_rate must be positive, got {self.learning_rate}"),
+            (
+                0 < self.learning_rate < math.inf,
+                f"learning_rate must be positive and finite, got {self.learning_rate}",
+            ),
             (0 <= self.rho < 1, f"rho must be in [0, 1), got {self.rho}"),
             (
                 0 <= self.replay_fraction < 1,
@@ -119,6 +123,8 @@ class FinetuneConfig:
         for ok, message in checks:
             if not ok:
                 raise FinetuneError(message)
+        check_threads("threads", self.threads)
+        check_seed("seed", self.seed)
 
 
 @dataclass(frozen=True)

@@ -169,6 +169,14 @@ def test_app_warns_when_not_on_loopback(
         raise KeyboardInterrupt
 
     monkeypatch.setattr(time, "sleep", interrupt)
+    import socket
+
+    real_lookup = socket.getaddrinfo  # example.org resolves without a network too
+    monkeypatch.setattr(
+        socket,
+        "getaddrinfo",
+        lambda name, *a: [] if name == "example.org" else real_lookup(name, *a),
+    )
     main(["app", "--objects", str(paths["folder"]), "--host", host])
     errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("warning")]
     if warned:

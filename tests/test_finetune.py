@@ -6,6 +6,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
+import math
 import threading
 from pathlib import Path
 
@@ -316,3 +317,17 @@ def test_a_checkpoint_appearing_at_the_chosen_name_is_kept(tmp_path: Path, paren
     assert chosen.read_bytes() == b"another run's checkpoint"
     assert result.checkpoint == out / "tiny-taught-2.safetensors"
     assert read_checkpoint_info(result.checkpoint).architecture == "unet"
+
+
+def test_diverged_weights_are_not_saved(tmp_path: Path, parent: Path) -> None:
+    """A learning rate finite as a float64 but infinite as float32 weights: nothing written."""
+    from grasp_studio.checkpoints import CheckpointError
+
+    labels = _generated(tmp_path / "labels", "cup", range(1))
+    out = tmp_path / "out"
+    with pytest.raises(FinetuneError, match="learning_rate must be positive and finite"):
+        dataclasses.replace(ONE_STEP, learning_rate=math.inf)
+    config = dataclasses.replace(ONE_STEP, learning_rate=1e39)
+    with pytest.raises(CheckpointError, match=r"not written: \d+ of \d+ weights are not finite"):
+        run_finetune(labels, checkpoint=parent, out=out, config=config)
+    assert not out.exists() or not list(out.iterdir())

@@ -321,8 +321,22 @@ def test_bad_uploads_are_refused_with_a_reason(view: ClientView, monkeypatch) ->
     upload(view, "broken.obj", b"v 1 2\nf 1 2 3 garbage\n")
     upload(view, "notes.exe", b"MZ")
     upload(view, "empty.ply", b"")
-    assert len(messages) == 3 and all(messages)
+    # Hostile files the readers refuse (faces naming missing vertices, an unknown PCD type):
+    # a reason, not "internal error", and nothing kept in uploads/.
+    header = "ply\nformat ascii 1.0\nelement vertex 3\n" + "property float {}\n" * 3
+    ply = header.format("x", "y", "z") + (
+        "element face 1\nproperty list uchar int vertex_indices\nend_header\n"
+        "0 0 0\n1 0 0\n0 1 0\n3 0 1 9\n"
+    )
+    upload(view, "lying-faces.ply", ply.encode())
+    pcd = "FIELDS x y z\nSIZE 4 4 4\nTYPE F F Q\nCOUNT 1 1 1\nPOINTS 1\nDATA ascii\n0 0 0\n"
+    upload(view, "odd-type.pcd", pcd.encode())
+    assert len(messages) == 5 and all(messages)
     assert "unsupported format" in messages[1]
+    assert "vertices the file does not have" in messages[3] and "TYPE Q" in messages[4]
+    assert not any("internal error" in m for m in messages)
+    uploads = view.studio.uploads_dir
+    assert not uploads.exists() or not [*uploads.glob("lying-faces*"), *uploads.glob("odd*")]
     assert view.session.object is current  # still the old object, studio still up
 
 

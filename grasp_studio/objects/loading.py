@@ -37,6 +37,10 @@ MAX_FACES = 2_000_000
 DECIMATE_ABOVE_FACES = 200_000
 # Files larger than this are refused before reading.
 MAX_FILE_BYTES = 512 * 1024 * 1024
+# Scene nodes that place a geometry (GLB/GLTF instances): an object made of parts has tens.
+MAX_SCENE_INSTANCES = 10_000
+# Points of a point-cloud file (a scanner's frame holds about 300 000).
+MAX_CLOUD_POINTS = 20_000_000
 
 # ShapeNetCore synset ids of the paper's categories, to guess a category from a ShapeNet path.
 SHAPENET_SYNSETS = {
@@ -156,6 +160,7 @@ def _read_trimesh(path: Path) -> trimesh.Trimesh | np.ndarray:
         message = str(error).splitlines()[0] if str(error) else type(error).__name__
         raise ObjectLoadError(f"{path}: cannot be read as a mesh ({message})") from None
     if isinstance(loaded, trimesh.Scene):
+        _check_scene_size(loaded, path)  # before dump() copies every instance
         parts = (
             [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)] if loaded.geometry else []
         )
@@ -172,7 +177,46 @@ def _read_trimesh(path: Path) -> trimesh.Trimesh | np.ndarray:
         if path.suffix.lower() == ".ply" and len(loaded.vertices) > 0:
             return np.asarray(loaded.vertices, dtype=np.float64)
         raise ObjectLoadError(f"{path}: the mesh has no faces")
+    _check_faces(loaded, path)
     return loaded
+
+
+def _check_scene_size(scene: trimesh.Scene, path: Path) -> None:
+    """Refuse a scene whose instances (nodes placing a geometry) or total faces, counted as
+    flattening would copy them, exceed the limits."""
+    instances = scene.graph.nodes_geometry
+    if len(instances) > MAX_SCENE_INSTANCES:
+        raise ObjectLoadError(
+            f"{path}: {len(instances):,} scene instances is above the "
+            f"{MAX_SCENE_INSTANCES:,} limit; merge them first"
+        )
+    total = 0
+    for node in instances:
+        _, geometry_name = scene.graph[node]
+        faces = getattr(scene.geometry.get(geometry_name), "faces", None)
+        total += 0 if faces is None else len(faces)
+    if total > MAX_FACES:
+        raise ObjectLoadError(
+            f"{path}: {total:,} faces (all instances) is above the {MAX_FACES:,}-face limit; "
+            "simplify it first"
+        )
+
+
+def _check_faces(mesh: trimesh.Trimesh, path: Path) -> None:
+    """Refuse more than :data:`MAX_FACES` faces, or faces naming vertices that do not exist."""
+    faces = np.asarray(mesh.faces)
+    if len(faces) > MAX_FACES:
+        raise ObjectLoadError(
+            f"{path}: {len(faces):,} faces is above the {MAX_FACES:,}-face limit; simplify it first"
+        )
+    if faces.ndim != 2 or faces.shape[1] != 3 or not np.issubdtype(faces.dtype, np.integer):
+        raise ObjectLoadError(f"{path}: faces are not vertex-index triangles")
+    bad = (faces < 0) | (faces >= len(mesh.vertices))
+    if bad.any():
+        raise ObjectLoadError(
+            f"{path}: {int(bad.any(axis=1).sum()):,} face(s) use vertices the file does not "
+            f"have (it has {len(mesh.vertices):,})"
+        )
 
 
 def _finite_vertices(vertices: np.ndarray, path: Path) -> np.ndarray:
@@ -185,6 +229,38 @@ def _finite_vertices(vertices: np.ndarray, path: Path) -> np.ndarray:
     if not float(np.ptp(vertices, axis=0).max()) > 0.0:
         raise ObjectLoadError(f"{path}: all points coincide; the object has no size")
     return vertices
+
+
+_PCD_SIZES = {"F": (4, 8), "I": (1, 2, 4, 8), "U": (1, 2, 4, 8)}
+
+
+def _check_pcd_fields(
+    path: Path,
+    fields: list[str],
+    sizes: list[int],
+    types: list[str],
+    counts: list[int],
+    n_points: int,
+) -> None:
+    """One SIZE, TYPE and COUNT per field, each a type numpy reads; x, y, z scalar fields."""
+    if not len(fields) == len(sizes) == len(types) == len(counts):
+        raise ObjectLoadError(
+            f"{path}: PCD header lists {len(fields)} fields, {len(sizes)} sizes, "
+            f"{len(types)} types and {len(counts)} counts"
+        )
+    for name, size, kind, count in zip(fields, sizes, types, counts, strict=True):
+        if kind not in _PCD_SIZES or size not in _PCD_SIZES[kind]:
+            raise ObjectLoadError(f"{path}: PCD field {name} has TYPE {kind} SIZE {size}")
+        if not 1 <= count <= 4096:
+            raise ObjectLoadError(f"{path}: PCD field {name} has COUNT {count}")
+    if not {"x", "y", "z"} <= set(fields):
+        raise ObjectLoadError(f"{path}: PCD has no x, y, z fields (fields: {' '.join(fields)})")
+    if any(counts[fields.index(a)] != 1 for a in "xyz"):
+        raise ObjectLoadError(f"{path}: PCD x, y and z must have COUNT 1")
+    if not 0 <= n_points <= MAX_CLOUD_POINTS:
+        raise ObjectLoadError(
+            f"{path}: PCD declares {n_points:,} points (at most {MAX_CLOUD_POINTS:,})"
+        )
 
 
 def _parse_pcd(path: Path) -> np.ndarray:
@@ -213,13 +289,16 @@ def _parse_pcd(path: Path) -> np.ndarray:
         mode = header["DATA"][0].lower()
     except (KeyError, ValueError, IndexError) as error:
         raise ObjectLoadError(f"{path}: malformed PCD header ({error})") from None
-    if not {"x", "y", "z"} <= set(fields):
-        raise ObjectLoadError(f"{path}: PCD has no x, y, z fields (fields: {' '.join(fields)})")
+    _check_pcd_fields(path, fields, sizes, types, counts, n_points)
     if mode == "ascii":
         try:
             table = np.loadtxt(data[offset:].decode("latin-1").splitlines(), ndmin=2)
         except ValueError as error:
             raise ObjectLoadError(f"{path}: malformed PCD data ({error})") from None
+        if table.shape[1] != sum(counts):
+            raise ObjectLoadError(
+                f"{path}: PCD rows have {table.shape[1]} values, its fields declare {sum(counts)}"
+            )
         columns = np.cumsum([0, *counts])
         return table[:, [columns[fields.index(a)] for a in "xyz"]]
     if mode == "binary":

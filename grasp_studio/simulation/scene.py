@@ -24,6 +24,7 @@ import os
 import sys
 import tempfile
 import threading
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -272,6 +273,50 @@ def default_cache_dir() -> Path:
     return Path(os.environ.get("GRASP_STUDIO_CACHE", Path.home() / ".cache" / "grasp_studio"))
 
 
+def _read_pieces(hull_file: Path) -> trimesh.Trimesh | None:
+    """The cached convex pieces, or None if there is no usable entry."""
+    if not hull_file.is_file():
+        return None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            pieces = trimesh.load(hull_file, force="mesh", process=False)
+    except Exception:  # trimesh raises many types for a damaged file
+        return None
+    if (
+        not isinstance(pieces, trimesh.Trimesh)
+        or len(pieces.faces) == 0
+        or not np.isfinite(pieces.vertices).all()
+        or not pieces.area > 0
+    ):
+        return None
+    return pieces
+
+
+def _decompose(mesh: trimesh.Trimesh, client: BulletClient, hull_file: Path) -> None:
+    """Run V-HACD on ``mesh`` into the cache entry ``hull_file`` (replaced atomically)."""
+    folder = hull_file.parent
+    folder.mkdir(parents=True, exist_ok=True)
+    # Input and log in a folder of this call's own: processes filling the cache at once
+    # must not read, or delete, each other's half-written files.
+    with tempfile.TemporaryDirectory(dir=folder, prefix=f".{hull_file.stem}.") as scratch:
+        source = Path(scratch) / "source.obj"
+        source.write_text(trimesh.exchange.obj.export_obj(mesh), encoding="utf-8")
+
+        def decompose(output: Path) -> None:
+            with quiet_stdout():
+                client.vhacd(
+                    str(source), str(output), str(Path(scratch) / "vhacd.log"), resolution=200_000
+                )
+            # V-HACD reports no failure: an empty output must not become the cache entry.
+            if not output.is_file() or output.stat().st_size == 0:
+                raise SceneError(
+                    f"V-HACD wrote no convex pieces for mesh {hull_file.stem}: use voxels collision"
+                )
+
+        atomic_write(hull_file, decompose)
+
+
 def vhacd_collision_model(
     mesh: trimesh.Trimesh, client: BulletClient, *, cache_dir: Path | None = None
 ) -> CollisionModel:
@@ -283,31 +328,11 @@ def vhacd_collision_model(
     folder = (cache_dir or default_cache_dir()) / "vhacd"
     key = mesh_hash(mesh)
     hull_file = folder / f"{key}.obj"
-    if not hull_file.exists():
-        folder.mkdir(parents=True, exist_ok=True)
-        # Input and log in a folder of this call's own: processes filling the cache at once
-        # must not read, or delete, each other's half-written files.
-        with tempfile.TemporaryDirectory(dir=folder, prefix=f".{key}.") as scratch:
-            source = Path(scratch) / "source.obj"
-            source.write_text(trimesh.exchange.obj.export_obj(mesh), encoding="utf-8")
-
-            def decompose(output: Path) -> None:
-                with quiet_stdout():
-                    client.vhacd(
-                        str(source),
-                        str(output),
-                        str(Path(scratch) / "vhacd.log"),
-                        resolution=200_000,
-                    )
-                # V-HACD reports no failure: an empty output must not become the cache entry.
-                if not output.is_file() or output.stat().st_size == 0:
-                    raise SceneError(
-                        f"V-HACD wrote no convex pieces for mesh {key}: use voxels collision"
-                    )
-
-            atomic_write(hull_file, decompose)
-    pieces = trimesh.load(hull_file, force="mesh", process=False)
-    if not isinstance(pieces, trimesh.Trimesh):
+    pieces = _read_pieces(hull_file)
+    if pieces is None:  # not built yet, or a damaged entry (cut short, edited): rebuilt
+        _decompose(mesh, client, hull_file)
+        pieces = _read_pieces(hull_file)
+    if pieces is None:
         raise SceneError(f"{hull_file}: the convex pieces do not read back as one mesh")
     # Mass properties from the original solid where it is watertight, else from the hulls.
     solid = mesh if mesh.is_watertight else pieces
@@ -400,14 +425,12 @@ def add_object(
     orientation = client.getQuaternionFromEuler([0.0, 0.0, yaw])
     rotation = np.asarray(client.getMatrixFromQuaternion(orientation)).reshape(3, 3)
     base_position = np.asarray(position, dtype=np.float64) + rotation @ collision.centre_of_mass
+    folder = (cache_dir or default_cache_dir()) / "collision"
+    key = mesh_hash(mesh)
+    visual_file = folder / f"{key}.obj"
+    if not visual_file.exists():
+        atomic_write_text(visual_file, trimesh.exchange.obj.export_obj(mesh, include_normals=False))
     if collision.hull_file is None:
-        folder = (cache_dir or default_cache_dir()) / "collision"
-        key = mesh_hash(mesh)
-        visual_file = folder / f"{key}.obj"
-        if not visual_file.exists():
-            atomic_write_text(
-                visual_file, trimesh.exchange.obj.export_obj(mesh, include_normals=False)
-            )
         # Keyed by the URDF's own text: any change of boxes, inertia or mass (another
         # collision_resolution or min_pitch) gets a file of its own, never a stale one.
         text = _box_urdf(collision, mass, visual_file)
@@ -425,13 +448,17 @@ def add_object(
             fileName=str(collision.hull_file),
             collisionFramePosition=(-collision.centre_of_mass).tolist(),
         )
+        # From the mesh file, as for the boxes' URDF: a visual shape given as vertex arrays
+        # is not drawn by the cameras' renderer, and the object would be invisible.
         visual = client.createVisualShape(
             client.GEOM_MESH,
-            vertices=np.asarray(mesh.vertices - collision.centre_of_mass).tolist(),
-            indices=np.asarray(mesh.faces, dtype=np.int32).ravel().tolist(),
+            fileName=str(visual_file),
+            visualFramePosition=(-collision.centre_of_mass).tolist(),
         )
+        # Not in maximal coordinates: there, pybullet turns the inertia set below into NaN
+        # poses at the first step (the object vanished from every camera).
         body = client.createMultiBody(
-            mass, shape, visual, base_position.tolist(), orientation, useMaximalCoordinates=True
+            mass, shape, visual, base_position.tolist(), orientation, useMaximalCoordinates=False
         )
         inertia = np.diag(collision.inertia_per_kg) * mass
         client.changeDynamics(body, -1, localInertiaDiagonal=inertia.tolist())

@@ -136,7 +136,7 @@ class ClientView:
             atomic_write_bytes(path, content)
         try:
             obj = load_object(path)  # parsing may take a while: not under the lock
-        except GraspStudioError:
+        except Exception:  # refused or a reader's bug: a file that does not load is not kept
             if is_new:
                 path.unlink(missing_ok=True)
             raise
