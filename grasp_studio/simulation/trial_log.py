@@ -22,7 +22,7 @@ import numpy as np
 
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.folder_lock import FolderLock
-from grasp_studio.safe_files import FileWriteError, atomic_write_text
+from grasp_studio.safe_files import FileWriteError, atomic_write_text, check_replaceable
 
 if TYPE_CHECKING:
     from grasp_studio.objects import GraspObject
@@ -227,6 +227,7 @@ class TrialLog:
                     "another --out"
                 )
             atomic_write_text(settings_path, json.dumps(wanted, indent=1))
+            check_replaceable(self.path)  # appended to in place: never a FIFO or a link
             self._file: TextIO = self.path.open("a" if self.records else "w", encoding="utf-8")
         except BaseException:
             self._lock.release()

@@ -26,7 +26,7 @@ import viser
 
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.objects import GraspObject, load_object
-from grasp_studio.safe_files import atomic_write_bytes
+from grasp_studio.safe_files import NameTakenError, atomic_write_bytes
 from grasp_studio.studio.catalogue import CatalogueEntry, check_upload, upload_path
 from grasp_studio.studio.drawing import camera_pose, draw_object, draw_voxels
 from grasp_studio.studio.folder import FolderPanel
@@ -133,7 +133,12 @@ class ClientView:
         stem, suffix = check_upload(name, content)
         path, is_new = upload_path(self.studio.uploads_dir, stem, suffix, content)
         if is_new:
-            atomic_write_bytes(path, content)
+            try:
+                atomic_write_bytes(path, content, exclusive=True)
+            except NameTakenError:  # another tab's upload took the name meanwhile
+                path, is_new = upload_path(self.studio.uploads_dir, stem, suffix, content)
+                if is_new:
+                    atomic_write_bytes(path, content, exclusive=True)
         try:
             obj = load_object(path)  # parsing may take a while: not under the lock
         except Exception:  # refused or a reader's bug: a file that does not load is not kept

@@ -49,7 +49,7 @@ from grasp_studio.errors import GraspStudioError
 from grasp_studio.evaluation import iou_per_object, mean_over_categories
 from grasp_studio.networks import GraspNet, build_network
 from grasp_studio.predict import Precision, resolve_device, to_channels_last_3d, use_bf16
-from grasp_studio.safe_files import FileWriteError, atomic_write_bytes
+from grasp_studio.safe_files import FileWriteError, atomic_write_bytes, check_replaceable
 from grasp_studio.training.config import TrainConfig, output_paths
 from grasp_studio.training.objectives import make_loss, warmed_up_average
 
@@ -414,6 +414,7 @@ class Trainer:
         )
 
     def _write_log(self, records: list[EpochRecord], *, append: bool) -> None:
+        check_replaceable(self.paths["log"])  # appended to in place: never a FIFO or a link
         try:
             with self.paths["log"].open("a" if append else "w", newline="") as handle:
                 writer = csv.DictWriter(handle, fieldnames=LOG_FIELDS)
