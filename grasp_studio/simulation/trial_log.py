@@ -127,6 +127,12 @@ def prepare_output_folder(folder: Path) -> Path:
     return folder
 
 
+def _short(value: object) -> str:
+    """A setting as shown in a message: digests cut to their first 12 characters."""
+    text = repr(value)
+    return text[:13] + "…'" if isinstance(value, str) and len(value) > 40 else text
+
+
 def _read_records(path: Path, stamp: str) -> list[dict[str, Any]]:
     """The records of a trials log; a last line torn by a kill is dropped from the file.
 
@@ -214,7 +220,8 @@ class TrialLog:
                 )
                 if changed:
                     shown = ", ".join(
-                        f"{k} {recorded.get(k)!r} → {wanted.get(k)!r}" for k in changed[:3]
+                        f"{k} {_short(recorded.get(k))} → {_short(wanted.get(k))}"
+                        for k in changed[:3]
                     )
                     raise GraspStudioError(
                         f"--resume: {self.path} was run with other settings ({shown}); resume with "
