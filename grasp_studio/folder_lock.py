@@ -1,11 +1,11 @@
 """One writer per output folder: an exclusive lock on ``FOLDER/.lock``.
 
 ``trials``, ``sweep`` and the other commands that fill an ``--out`` folder run by run take this
-lock, so a second run on the same folder is refused at once with a line naming the holder
-(command, process, host, start time) instead of interleaving its records with the first's. The
-lock is ``fcntl.flock``: the system drops it when the holder exits, however it exits, so a
-killed run never leaves a folder locked. Within one process the lock is re-entrant (a command
-takes it early, the trials log it opens takes it again).
+lock (their trials log does), so a second run on the same folder is refused with a line naming
+the holder (command, process, host, start time) instead of interleaving its records with the
+first's; :func:`check_not_held`, called first, refuses it at once. The lock is
+``fcntl.flock``: the system drops it when the holder exits, however it exits, so a killed run
+never leaves a folder locked. Within one process the lock is re-entrant.
 """
 
 from __future__ import annotations
@@ -96,6 +96,32 @@ def _open_locked(lock_path: Path, folder: Path, command: str) -> int:
             return descriptor
         os.close(descriptor)
     raise FolderBusyError(f"--out {folder}: its lock keeps changing hands; try again")
+
+
+def check_not_held(folder: str | Path) -> None:
+    """Refuse at once if another process holds ``folder``'s lock (creates nothing, holds
+    nothing): a command calls it first, before the work that precedes taking the lock.
+
+    Raises:
+        FolderBusyError: naming the holder.
+    """
+    lock_path = Path(folder) / LOCK_FILE
+    if os.path.realpath(lock_path) in _HELD:
+        return
+    try:
+        descriptor = os.open(lock_path, os.O_RDONLY | os.O_NOFOLLOW)
+    except OSError:
+        return  # no lock file (or none readable): nobody to wait for
+    try:
+        fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(descriptor, 4096, 0).decode("utf-8", errors="replace")
+        raise FolderBusyError(
+            f"--out {folder}: in use by another run ({_describe(holder)}); wait for it to "
+            "end or give another --out"
+        ) from None
+    finally:
+        os.close(descriptor)
 
 
 class FolderLock:

@@ -40,6 +40,9 @@ def test_a_second_run_on_a_held_folder_is_refused_naming_the_holder(
             errors = capsys.readouterr().err.strip().splitlines()
             assert caught.value.code == 2 and len(errors) == 1, errors
             assert f"in use by another run (trials, pid {holder.pid} on " in errors[0]
+        # A run that passed the first check before the holder started: its log refuses it.
+        with pytest.raises(FolderBusyError, match=f"pid {holder.pid} on "):
+            TrialLog(out, {"command": "trials"}, resume=False)
         assert sorted(p.name for p in out.iterdir()) == [".lock"]  # nothing else written
     finally:
         holder.communicate(b"")

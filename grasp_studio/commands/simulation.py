@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, Literal, NoReturn
 
 from grasp_studio.commands import DEFAULT_CHECKPOINT, JsonFlag
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.folder_lock import FolderLock
+from grasp_studio.folder_lock import check_not_held
 from grasp_studio.safe_files import atomic_write_text
 
 if TYPE_CHECKING:
@@ -370,7 +370,8 @@ def trials(
         raise GraspStudioError("--resume needs the --out folder of the run to complete")
     if out is not None and out.exists() and not out.is_dir():
         raise GraspStudioError(f"--out {out}: is a file, not a folder")
-    held = None if out is None else FolderLock(out, "trials")  # a second run is refused at once
+    if out is not None:
+        check_not_held(out)  # a second run on --out is refused at once
     loaded = load_trial_objects(
         objects, size=size, per_category=per_category, split=split, checkpoint=checkpoint
     )
@@ -405,7 +406,7 @@ def trials(
             "graspable": graspable,
             "denoise": denoise,
         }
-        log = TrialLog(out, settings, resume=resume, lock=held)
+        log = TrialLog(out, settings, resume=resume)
         completed = _completed_trials(log.records, loaded, trials_per_object, seed)
 
     def keep(result: TrialResult) -> None:

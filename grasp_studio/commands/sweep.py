@@ -19,7 +19,7 @@ from grasp_studio.commands.simulation import (
     load_trial_objects,
 )
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.folder_lock import FolderLock
+from grasp_studio.folder_lock import check_not_held
 from grasp_studio.safe_files import atomic_write, atomic_write_text
 
 if TYPE_CHECKING:
@@ -84,7 +84,7 @@ def sweep(
     """
     if out.exists() and not out.is_dir():
         raise GraspStudioError(f"--out {out}: is a file, not a folder")
-    held = FolderLock(out, "sweep")  # a second run is refused at once
+    check_not_held(out)  # a second run on --out is refused at once
     loaded = load_trial_objects(objects, size=size, per_category=per_category)
     settings = [("density", v) for v in _float_list(density, "density")]
     settings += [("noise", v) for v in _float_list(noise, "noise")]
@@ -110,7 +110,7 @@ def sweep(
     }
     rows: dict[str, list[dict[str, object]]] = {"density": [], "noise": []}
     interrupted = False
-    with TrialLog(out, run_settings, resume=resume, lock=held) as log, _stop_on_interrupt() as stop:
+    with TrialLog(out, run_settings, resume=resume) as log, _stop_on_interrupt() as stop:
         for knob, value in settings:
             config = _trial_config(
                 perception,
