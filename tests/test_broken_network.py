@@ -9,7 +9,7 @@ import pytest
 import torch
 import trimesh
 
-from grasp_studio.checkpoints import CheckpointInfo, save_checkpoint
+from grasp_studio.checkpoints import METADATA_KEY, CheckpointInfo
 from grasp_studio.cli import main
 from grasp_studio.networks import build_network
 from grasp_studio.objects import GraspObject
@@ -25,7 +25,12 @@ def nan_checkpoint(tmp_path: Path) -> Path:
     with torch.no_grad():
         model.head.bias.fill_(float("nan"))
     info = CheckpointInfo("unet", base_width=4, levels=2)
-    return save_checkpoint(tmp_path / "nan.safetensors", model, info)
+    # Written by hand: save_checkpoint refuses non-finite weights, a file from elsewhere may not.
+    from safetensors.torch import save_file
+
+    path = tmp_path / "nan.safetensors"
+    save_file(model.state_dict(), str(path), {METADATA_KEY: info.to_json()})
+    return path
 
 
 def _box() -> GraspObject:
