@@ -15,13 +15,13 @@ from typing import Any
 
 import torch
 from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file, save
 
-from grasp_studio.archives import ArchiveError, check_safetensors
+from grasp_studio.archives import ArchiveError, check_safetensors, strict_json
 from grasp_studio.dataset import GraspDataset, Split
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.files import atomic_write
 from grasp_studio.networks import ARCHITECTURES, MAX_LEVELS, Architecture, GraspNet, build_network
+from grasp_studio.safe_files import atomic_write_bytes
 
 METADATA_KEY = "grasp_studio"
 FORMAT_VERSION = 1
@@ -81,7 +81,7 @@ class CheckpointInfo:
                 of this package has (unknown architecture, widths or levels out of range).
             TypeError: a required field is missing.
         """
-        data = json.loads(text)
+        data = strict_json(text)
         if not isinstance(data, dict):
             raise ValueError(f"expected a JSON object, got {type(data).__name__}")
         known = {name for name in cls.__dataclass_fields__}
@@ -126,11 +126,63 @@ _FIELD_TYPES: dict[str, tuple[type, ...]] = {
 }
 
 
-def save_checkpoint(path: str | Path, model: GraspNet, info: CheckpointInfo) -> Path:
-    """Write weights and metadata atomically (see :func:`grasp_studio.files.atomic_write`)."""
+def check_finite_weights(path: str | Path, model: torch.nn.Module) -> None:
+    """Refuse weights holding NaN or infinity: a diverged run must not look like a result.
+
+    Raises:
+        CheckpointError: naming the file not written, the count and the first tensor.
+    """
+    bad, total, first = 0, 0, ""
+    for name, tensor in model.state_dict().items():
+        if not tensor.is_floating_point():
+            continue
+        count = int((~torch.isfinite(tensor)).sum())
+        total += tensor.numel()
+        if count and not first:
+            first = name
+        bad += count
+    if bad:
+        raise CheckpointError(
+            f"{path}: not written: {bad} of {total} weights are not finite (first in {first}); "
+            "the training diverged (lower the learning rate)"
+        )
+
+
+def save_checkpoint(
+    path: str | Path, model: GraspNet, info: CheckpointInfo, *, exclusive: bool = False
+) -> Path:
+    """Write weights and metadata atomically (see :func:`grasp_studio.safe_files.atomic_write`;
+    ``exclusive``: never replace a file at ``path``).
+
+    Raises:
+        CheckpointError: non-finite weights (nothing is written).
+        grasp_studio.safe_files.NameTakenError: ``exclusive`` and ``path`` exists.
+        grasp_studio.safe_files.FileWriteError: a full disk or another I/O error.
+    """
+    check_finite_weights(path, model)
     tensors = {name: t.detach().to("cpu").contiguous() for name, t in model.state_dict().items()}
     metadata = {METADATA_KEY: info.to_json()}
-    return atomic_write(path, lambda temporary: save_file(tensors, str(temporary), metadata))
+    # Serialised in memory: a full disk then fails in our write (an OSError, named), not
+    # inside the library (a message without the file's name).
+    return atomic_write_bytes(path, save(tensors, metadata), exclusive=exclusive)
+
+
+def _read_header(path: Path) -> tuple[dict[str, Any], CheckpointInfo]:
+    """The checked safetensors header and the metadata it carries."""
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file")
+    try:
+        header = check_safetensors(path)  # sizes, depth, numbers checked before allocating
+    except ArchiveError as error:
+        raise CheckpointError(str(error)) from None
+    metadata = header.get("__metadata__") or {}
+    assert isinstance(metadata, dict)  # checked by check_safetensors
+    if METADATA_KEY not in metadata:
+        raise CheckpointError(f"{path}: safetensors file without grasp_studio metadata")
+    try:
+        return header, CheckpointInfo.from_json(metadata[METADATA_KEY])
+    except (ValueError, TypeError) as error:
+        raise CheckpointError(f"{path}: damaged grasp_studio metadata ({error})") from None
 
 
 def read_checkpoint_info(path: str | Path) -> CheckpointInfo:
@@ -139,26 +191,35 @@ def read_checkpoint_info(path: str | Path) -> CheckpointInfo:
     Raises:
         CheckpointError: missing file, not a safetensors file, or no grasp_studio metadata.
     """
-    from safetensors import safe_open
+    return _read_header(Path(path))[1]
 
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint file")
+
+def _check_declared_shapes(path: Path, header: dict[str, Any], info: CheckpointInfo) -> None:
+    """Compare the tensors the header declares with those of the network it names, built
+    without memory (torch's meta device): a lying width is refused before it is allocated."""
     try:
-        check_safetensors(path)  # sizes checked before the library allocates them
-    except ArchiveError as error:
-        raise CheckpointError(str(error)) from None
-    try:
-        with safe_open(str(path), framework="pt") as handle:
-            metadata = handle.metadata() or {}
-    except (SafetensorError, OSError, ValueError) as error:
-        raise CheckpointError(f"{path}: not a readable safetensors checkpoint ({error})") from None
-    if METADATA_KEY not in metadata:
-        raise CheckpointError(f"{path}: safetensors file without grasp_studio metadata")
-    try:
-        return CheckpointInfo.from_json(metadata[METADATA_KEY])
-    except (ValueError, TypeError) as error:
-        raise CheckpointError(f"{path}: damaged grasp_studio metadata ({error})") from None
+        with torch.device("meta"):
+            skeleton = build_network(
+                info.architecture, base_width=info.base_width, levels=info.levels
+            )
+    except (RuntimeError, ValueError, TypeError, OverflowError) as error:
+        raise CheckpointError(f"{path}: cannot build its network ({first_line(error)})") from None
+    expected = {name: list(t.shape) for name, t in skeleton.state_dict().items()}
+    declared = {name: e["shape"] for name, e in header.items() if name != "__metadata__"}
+    if expected == declared:
+        return
+    missing = sorted(set(expected) - set(declared))
+    unexpected = sorted(set(declared) - set(expected))
+    wrong = [n for n in expected if n in declared and expected[n] != declared[n]]
+    detail = (
+        f"{wrong[0]} is {declared[wrong[0]]}, expected {expected[wrong[0]]}"
+        if wrong
+        else f"missing {missing[:2]}, unexpected {unexpected[:2]}"
+    )
+    raise CheckpointError(
+        f"{path}: weights do not match a {info.architecture} network of width "
+        f"{info.base_width} and {info.levels} levels ({detail})"
+    )
 
 
 def load_checkpoint(
@@ -169,7 +230,9 @@ def load_checkpoint(
     Raises:
         CheckpointError: corrupt or truncated file, or weights that do not fit the network.
     """
-    info = read_checkpoint_info(path)
+    path = Path(path)
+    header, info = _read_header(path)
+    _check_declared_shapes(path, header, info)
     try:
         tensors = load_file(str(path), device="cpu")
     except (SafetensorError, OSError, ValueError) as error:

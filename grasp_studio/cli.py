@@ -123,8 +123,12 @@ def main(argv: Sequence[str] | None = None) -> None:
         )
         raise SystemExit(2)
     try:
-        function = command_function(args[0])
         import tyro
+
+        from grasp_studio.option_checks import checked
+
+        # The shared bounds (seeds, threads, points, ports, devices, hosts) before any work.
+        function = checked(command_function(args[0]))
 
         tyro.cli(
             function,

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.files import atomic_write
+from grasp_studio.safe_files import atomic_write
 
 CHUNK_BYTES = 1 << 16
 

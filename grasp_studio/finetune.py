@@ -35,6 +35,7 @@ import numpy as np
 
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.label_sets import label_sets_dataset, load_eval_data, load_label_sets
+from grasp_studio.option_checks import check_seed, check_threads
 
 if TYPE_CHECKING:
     from torch import nn
@@ -98,7 +99,10 @@ class FinetuneConfig:
             (self.steps >= 1, f"steps must be at least 1, got {self.steps}"),
             (self.max_seconds >= 0, f"max_seconds must be >= 0, got {self.max_seconds}"),
             (self.batch_size >= 2, f"batch_size must be at least 2, got {self.batch_size}"),
-            (self.learning_rate > 0, f"learning_rate must be positive, got {self.learning_rate}"),
+            (
+                0 < self.learning_rate < math.inf,
+                f"learning_rate must be positive and finite, got {self.learning_rate}",
+            ),
             (0 <= self.rho < 1, f"rho must be in [0, 1), got {self.rho}"),
             (
                 0 <= self.replay_fraction < 1,
@@ -119,6 +123,8 @@ class FinetuneConfig:
         for ok, message in checks:
             if not ok:
                 raise FinetuneError(message)
+        check_threads("threads", self.threads)
+        check_seed("seed", self.seed)
 
 
 @dataclass(frozen=True)
@@ -271,6 +277,28 @@ def output_path(out: str | Path, parent: str | Path, *, protected: Sequence[Path
     if path.exists():
         raise FinetuneError(f"{path}: exists; a checkpoint is never overwritten")
     return path
+
+
+def _save_new(
+    target: Path,
+    out: str | Path,
+    parent: Path,
+    protected: Sequence[Path],
+    model: nn.Module,
+    info: Any,
+) -> Path:
+    """Save to ``target``, claiming the name atomically: a file that appeared there meanwhile
+    (another run) is kept, and the next free name is taken if the name was chosen here."""
+    from grasp_studio.checkpoints import save_checkpoint
+    from grasp_studio.safe_files import NameTakenError
+
+    while True:
+        try:
+            return save_checkpoint(target, model, info, exclusive=True)  # type: ignore[arg-type]
+        except NameTakenError as error:
+            if Path(out).suffix == CHECKPOINT_SUFFIX:
+                raise FinetuneError(str(error)) from None
+            target = output_path(out, parent, protected=protected)
 
 
 def file_sha256(path: str | Path) -> str:
@@ -474,7 +502,7 @@ def run_finetune(
         FinetuneError: an output path that would overwrite a checkpoint.
         CheckpointError: an unreadable parent.
     """
-    from grasp_studio.checkpoints import load_checkpoint, save_checkpoint
+    from grasp_studio.checkpoints import load_checkpoint
 
     started, cpu_started = time.perf_counter(), time.process_time()
     checkpoint = Path(checkpoint)
@@ -559,7 +587,7 @@ def run_finetune(
             "parent_training": info.training,
         },
     )
-    result.checkpoint = save_checkpoint(target, model, new_info)  # type: ignore[arg-type]
+    result.checkpoint = _save_new(target, out, checkpoint, protected, model, new_info)
     result.seconds = time.perf_counter() - started
     result.cpu_seconds = time.process_time() - cpu_started
     report("saving", len(losses), losses[-1] if losses else math.nan, 1.0)

@@ -42,13 +42,13 @@ def test_the_trials_options_parse_into_the_trial_settings() -> None:
 def test_run_json_holds_what_shapes_results_and_nothing_else() -> None:
     one = _parse(TrialsConfig, [*ARGS, "--workers", "1"])
     two = _parse(TrialsConfig, [*ARGS, "--workers", "2", "--backend", "ray", "--json"])
-    settings = run_settings("trials", one)
-    assert settings == run_settings("trials", two)
+    settings = run_settings("trials", one, [])
+    assert settings == run_settings("trials", two, [])
     assert not set(settings) & NOT_RECORDED and "checkpoint" not in settings
     assert re.fullmatch(r"[0-9a-f]{64}", settings["checkpoint_sha256"])
     assert settings["planner"] == "paper" and settings["denoise"] is False
     assert settings["noise"] == 0.3 and settings["seed"] == 0 and settings["command"] == "trials"
-    other_seed = run_settings("trials", _parse(TrialsConfig, [*ARGS, "--seed", "1"]))
+    other_seed = run_settings("trials", _parse(TrialsConfig, [*ARGS, "--seed", "1"]), [])
     assert other_seed["seed"] == 1
     sweep = _parse(SweepConfig, ["--objects", "generated:1", "--density", "1,0.5"])
     assert isinstance(sweep, SweepConfig) and sweep.settings() == [
@@ -59,7 +59,7 @@ def test_run_json_holds_what_shapes_results_and_nothing_else() -> None:
         ("noise", 0.6),
         ("noise", 0.9),
     ]
-    assert run_settings("sweep", sweep)["density"] == "1,0.5"
+    assert run_settings("sweep", sweep, [])["density"] == "1,0.5"
 
 
 def test_the_shared_defaults_agree_with_the_stages() -> None:

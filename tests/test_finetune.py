@@ -6,6 +6,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
+import math
 import threading
 from pathlib import Path
 
@@ -297,3 +298,36 @@ def test_replay_takes_the_recorded_train_split_only(tmp_path: Path, tiny_dataset
     )
     none, why = load_replay(tiny_dataset_zip, other, read_checkpoint_info(other))
     assert none is None and "no split recorded" in why
+
+
+def test_a_checkpoint_appearing_at_the_chosen_name_is_kept(tmp_path: Path, parent: Path) -> None:
+    """The free name is claimed when the file is written, not only when it was chosen."""
+    labels = _generated(tmp_path / "labels", "cup", range(1))
+    out = tmp_path / "out"
+    chosen = out / "tiny-taught-1.safetensors"
+
+    def another_run_saves_first(report: FinetuneProgress) -> None:
+        if report.phase == "saving" and not chosen.exists():
+            out.mkdir(exist_ok=True)
+            chosen.write_bytes(b"another run's checkpoint")
+
+    result = run_finetune(
+        labels, checkpoint=parent, out=out, config=ONE_STEP, progress=another_run_saves_first
+    )
+    assert chosen.read_bytes() == b"another run's checkpoint"
+    assert result.checkpoint == out / "tiny-taught-2.safetensors"
+    assert read_checkpoint_info(result.checkpoint).architecture == "unet"
+
+
+def test_diverged_weights_are_not_saved(tmp_path: Path, parent: Path) -> None:
+    """A learning rate finite as a float64 but infinite as float32 weights: nothing written."""
+    from grasp_studio.checkpoints import CheckpointError
+
+    labels = _generated(tmp_path / "labels", "cup", range(1))
+    out = tmp_path / "out"
+    with pytest.raises(FinetuneError, match="learning_rate must be positive and finite"):
+        dataclasses.replace(ONE_STEP, learning_rate=math.inf)
+    config = dataclasses.replace(ONE_STEP, learning_rate=1e39)
+    with pytest.raises(CheckpointError, match=r"not written: \d+ of \d+ weights are not finite"):
+        run_finetune(labels, checkpoint=parent, out=out, config=config)
+    assert not out.exists() or not list(out.iterdir())

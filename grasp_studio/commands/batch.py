@@ -12,7 +12,7 @@ import hashlib
 import signal
 import sys
 import threading
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal, NoReturn
@@ -146,11 +146,16 @@ class OutputOptions:
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False
 
     def check(self) -> None:
-        """Refuse a resume without a folder, or a folder that is a file."""
+        """Refuse a resume without a folder, a folder that is a file, or one that another run
+        holds (at once, before any object is loaded)."""
         if self.resume and self.out is None:
             raise GraspStudioError("--resume needs the --out folder of the run to complete")
         if self.out is not None and self.out.exists() and not self.out.is_dir():
             raise GraspStudioError(f"--out {self.out}: is a file, not a folder")
+        if self.out is not None:
+            from grasp_studio.folder_lock import check_not_held
+
+            check_not_held(self.out)
 
 
 # Options that never change a result: left out of run.json, so that a batch may be resumed
@@ -160,9 +165,12 @@ NOT_RECORDED = frozenset(
 )
 
 
-def run_settings(command: str, options: object) -> dict[str, Any]:
+def run_settings(command: str, options: object, objects: Sequence[GraspObject]) -> dict[str, Any]:
     """``run.json`` of a batch: its command and every option of ``options`` (a dataclass of
-    option groups) that shapes the results, with the checkpoint's SHA-256 for its path."""
+    option groups) that shapes the results, with the checkpoint's SHA-256 for its path and the
+    objects' content digest for their source (a moved object folder still resumes)."""
+    from grasp_studio.simulation import objects_digest
+
     settings: dict[str, Any] = {"command": command}
 
     def add(record: object) -> None:
@@ -176,6 +184,7 @@ def run_settings(command: str, options: object) -> dict[str, Any]:
                 settings[item.name] = str(value) if isinstance(value, Path) else value
 
     add(options)
+    settings["objects"] = objects_digest(objects)
     return settings
 
 

@@ -22,7 +22,7 @@ from grasp_studio.commands.batch import (
     run_settings,
     stop_on_interrupt,
 )
-from grasp_studio.files import atomic_write_text
+from grasp_studio.safe_files import atomic_write_text
 from grasp_studio.simulation import BatchConfig
 
 if TYPE_CHECKING:
@@ -70,7 +70,7 @@ def trials(config: Annotated[TrialsConfig, Group]) -> None:
     points = config.points
     trial_config = config.trial.trial_config(density=points.density, noise=points.noise)
     check_checkpoint(checkpoint)
-    settings = run_settings("trials", config)
+    settings = run_settings("trials", config, loaded)
     log = open_log(output.out, settings, resume=output.resume)
     completed = {} if log is None else completed_trials(log.records, loaded, batch)
 

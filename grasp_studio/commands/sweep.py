@@ -21,7 +21,7 @@ from grasp_studio.commands.batch import (
     stop_on_interrupt,
 )
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.files import atomic_write, atomic_write_text
+from grasp_studio.safe_files import atomic_write, atomic_write_text
 from grasp_studio.simulation import BatchConfig
 
 if TYPE_CHECKING:
@@ -85,7 +85,7 @@ def sweep(config: Annotated[SweepConfig, Group]) -> None:
 
     rows: dict[str, list[dict[str, object]]] = {"density": [], "noise": []}
     interrupted = False
-    run_json = run_settings("sweep", config)
+    run_json = run_settings("sweep", config, loaded)
     with TrialLog(out, run_json, resume=output.resume) as log, stop_on_interrupt() as stop:
         for knob, value in settings:
             trial_config = config.trial.trial_config(

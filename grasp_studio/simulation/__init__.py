@@ -32,7 +32,12 @@ if TYPE_CHECKING:
         object_placement,
         run_trial,
     )
-    from grasp_studio.simulation.trial_log import SETTINGS_FILE, TRIALS_FILE, TrialLog
+    from grasp_studio.simulation.trial_log import (
+        SETTINGS_FILE,
+        TRIALS_FILE,
+        TrialLog,
+        objects_digest,
+    )
 
 # Each public name and the module that defines it.
 _HOMES: dict[str, str] = {
@@ -58,6 +63,7 @@ _HOMES: dict[str, str] = {
     "SETTINGS_FILE": "trial_log",
     "TRIALS_FILE": "trial_log",
     "TrialLog": "trial_log",
+    "objects_digest": "trial_log",
 }
 
 __all__ = [
@@ -79,6 +85,7 @@ __all__ = [
     "degrade_points",
     "degrade_points_indexed",
     "object_placement",
+    "objects_digest",
     "result_from_record",
     "run_trial",
     "run_trials",
