@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from grasp_studio.studio.testing import offline_client
 
 from grasp_studio.objects import load_labels
 from grasp_studio.safe_files import FileWriteError
@@ -17,6 +16,7 @@ from grasp_studio.studio import session as session_module
 from grasp_studio.studio.label_state import backups
 from grasp_studio.studio.server import Studio
 from grasp_studio.studio.view import ClientView
+from tests.studio_client import offline_client
 from tests.test_studio_app import studio  # noqa: F401  (the fixture)
 
 
