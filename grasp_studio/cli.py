@@ -12,6 +12,7 @@ from grasp_studio.errors import GraspStudioError
 def _commands() -> dict[str, Callable[..., Any]]:
     from grasp_studio.commands import (
         finetune,
+        grasps,
         learning,
         objects,
         planning,
@@ -30,6 +31,7 @@ def _commands() -> dict[str, Callable[..., Any]]:
         "sweep": sweep.sweep,
         "plan": planning.plan,
         "bench": planning.bench,
+        "grasps": grasps.grasps,
     }
 
 

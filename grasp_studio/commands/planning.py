@@ -77,7 +77,7 @@ def plan(
     checkpoint: Path = DEFAULT_CHECKPOINT,
     table_z: float = 0.0,
     threshold: float = 0.5,
-    method: Literal["paper", "improved"] = "improved",
+    method: Literal["paper", "improved", "learned"] = "improved",
     graspable: Literal["learned", "learned+fallback", "geometry"] | None = None,
     n_points: int = 20_000,
     seed: int = 0,
@@ -96,7 +96,8 @@ def plan(
         checkpoint: Network checkpoint (.safetensors).
         table_z: Height of the table plane in the object's frame.
         threshold: Probability at or above which a voxel counts as graspable.
-        method: Planner: the paper's procedure or the improved one.
+        method: Planner: the paper's procedure, the improved one, or learned (the improved
+            one's checked paths ranked by predicted success).
         graspable: What the planner plans on: learned (the network's part), learned+fallback
             (geometry when the learned part gives no grasp) or geometry (default: by method,
             paper learned, improved learned+fallback).
@@ -166,7 +167,7 @@ def bench(
     repeats: int = 20,
     warmup: int = 3,
     n_points: int = 20_000,
-    method: Literal["paper", "improved"] = "improved",
+    method: Literal["paper", "improved", "learned"] = "improved",
     threshold: float = 0.5,
     tta: bool = False,
     device: str = "cpu",

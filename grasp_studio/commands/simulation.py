@@ -313,7 +313,7 @@ def trials(
     noise: float = 0.0,
     perception: Literal["cameras", "complete"] = "cameras",
     checkpoint: Path = DEFAULT_CHECKPOINT,
-    planner: Literal["paper", "improved"] = "improved",
+    planner: Literal["paper", "improved", "learned"] = "improved",
     graspable: Literal["learned", "learned+fallback", "geometry"] | None = None,
     denoise: bool = True,
     collision: Literal["voxels", "vhacd"] = "voxels",
@@ -346,7 +346,8 @@ def trials(
         noise: Gaussian noise σ in voxels of the 32³ grid (paper: 0.3, 0.6, 0.9).
         perception: cameras (simulated depth cameras) or complete (the whole surface).
         checkpoint: Network checkpoint (.safetensors).
-        planner: paper (the paper's procedure) or improved.
+        planner: paper (the paper's procedure), improved, or learned (the improved one's
+            checked paths ranked by predicted success).
         graspable: What the planner plans on: learned (the network's part), learned+fallback
             (geometry when the learned part gives no grasp) or geometry (default: by planner,
             paper learned, improved learned+fallback).

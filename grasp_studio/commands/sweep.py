@@ -43,7 +43,7 @@ def sweep(
     seed: int = 0,
     perception: Literal["cameras", "complete"] = "cameras",
     checkpoint: Path = DEFAULT_CHECKPOINT,
-    planner: Literal["paper", "improved"] = "improved",
+    planner: Literal["paper", "improved", "learned"] = "improved",
     graspable: Literal["learned", "learned+fallback", "geometry"] | None = None,
     denoise: bool = True,
     collision: Literal["voxels", "vhacd"] = "voxels",
@@ -68,7 +68,7 @@ def sweep(
         seed: Base seed (the same trials at every setting).
         perception: cameras or complete.
         checkpoint: Network checkpoint.
-        planner: paper or improved.
+        planner: paper, improved or learned.
         graspable: learned, learned+fallback or geometry (as for trials).
         denoise: Clean the perceived points before voxelizing (as for trials).
         collision: voxels or vhacd.

@@ -7,7 +7,8 @@ from typing import Literal
 
 from grasp_studio.errors import GraspStudioError
 
-Method = Literal["paper", "improved"]
+Method = Literal["paper", "improved", "learned"]
+METHODS: tuple[str, ...] = ("paper", "improved", "learned")
 AxisSource = Literal["part", "local"]
 DistanceUnit = Literal["voxel", "metre"]
 # What the planner plans on: the network's graspable part, the geometric fallback when that
@@ -21,7 +22,9 @@ class PlannerConfig:
     """Every knob of the planner (Section IV of the paper, plus the improved checks).
 
     Attributes:
-        method: ``"paper"`` (the paper's procedure exactly) or ``"improved"``.
+        method: ``"paper"`` (the paper's procedure exactly), ``"improved"``, or ``"learned"``
+            (the improved method's checked paths ranked by predicted success,
+            :mod:`~grasp_studio.planner.learned`).
         n_paths: Approach paths per candidate (Fibonacci sphere points; paper: 256).
         epsilon: ε of the score (paper: 0.01), in squared distance units.
         n_clusters: Number of K-means clusters; None applies the size rule.
@@ -67,6 +70,9 @@ class PlannerConfig:
             ``"learned+fallback"`` (that, and when it gives no grasp the parts the gripper can
             close on by geometry, :mod:`~grasp_studio.planner.fallback`) or ``"geometry"``
             (geometry only). None picks by method (paper: learned, improved: learned+fallback).
+        success_model: Learned: the success-model checkpoint (None: the shipped one).
+        scored_per_candidate: Learned: the lowest-scoring checked paths of each candidate
+            that the success model ranks.
     """
 
     method: Method = "improved"
@@ -93,6 +99,8 @@ class PlannerConfig:
     clearance_check: bool = True
     max_dropped: int = 32
     graspable: GraspableSource | None = None
+    success_model: str | None = None
+    scored_per_candidate: int = 16
 
     def resolved_axis_source(self) -> AxisSource:
         """The axis source in effect (``axis_source`` or the method's default)."""
@@ -110,11 +118,11 @@ class PlannerConfig:
         """Whether candidates are snapped onto the part (``snap_candidates`` or by method)."""
         if self.snap_candidates is not None:
             return self.snap_candidates
-        return self.method == "improved"
+        return self.method != "paper"
 
     def validate(self) -> None:
         """Raise :class:`GraspStudioError` for settings that cannot work."""
-        if self.method not in ("paper", "improved"):
+        if self.method not in METHODS:
             raise GraspStudioError(f"unknown planner method {self.method!r}")
         if self.graspable is not None and self.graspable not in GRASPABLE_SOURCES:
             raise GraspStudioError(
@@ -128,7 +136,12 @@ class PlannerConfig:
             raise GraspStudioError(f"n_clusters must be at least 1, got {self.n_clusters}")
         if self.score_cell_voxels is not None and not self.score_cell_voxels > 0:
             raise GraspStudioError("score_cell_voxels must be positive (or None: every point)")
-        if self.max_clusters < 1 or self.check_block < 1 or self.max_dropped < 1:
-            raise GraspStudioError("max_clusters, check_block and max_dropped must be at least 1")
+        if (
+            min(self.max_clusters, self.check_block, self.max_dropped, self.scored_per_candidate)
+            < 1
+        ):
+            raise GraspStudioError(
+                "max_clusters, check_block, max_dropped and scored_per_candidate must be at least 1"
+            )
         if not 0.0 <= self.min_depth_fraction <= self.max_depth_fraction <= 1.0:
             raise GraspStudioError("need 0 <= min_depth_fraction <= max_depth_fraction <= 1")

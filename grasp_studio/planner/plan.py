@@ -114,6 +114,10 @@ def plan_grasp(
             checks (``reason="no_feasible_path"``).
         GraspStudioError: malformed points, non-finite table height, bad settings.
     """
+    if config.method == "learned":
+        from grasp_studio.planner.learned import plan_learned
+
+        return plan_learned(object_points, graspable_points, table_z, gripper, config, seed)
     # The arrays are small (thousands × 256): a multi-threaded BLAS spends far longer waking
     # its threads than computing (8 ms vs 0.4 ms per product measured on the 2-core machine).
     with _blas_controller().limit(limits=1, user_api="blas"):

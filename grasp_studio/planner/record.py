@@ -58,6 +58,8 @@ class GraspPlan:
         dropped: (k, 2) ``(candidate, path)`` of each path the clearance check dropped, in
             the order they were tried (their reason is in :attr:`reasons`, their grasp in
             :meth:`path_grasp`); empty for the paper's method.
+        success: (m, N) predicted P(success) of each path the learned method scored (NaN for
+            the others); empty (0, 0) for the other methods.
     """
 
     object_points: np.ndarray
@@ -95,6 +97,7 @@ class GraspPlan:
     seed: int = 0
     timings: dict[str, float] = field(default_factory=dict)
     dropped: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
+    success: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     @property
     def n_candidates(self) -> int:
@@ -146,6 +149,23 @@ class GraspPlan:
             "reasons": self.reason_counts(),
             "dropped": self.dropped_paths(),
             "timings": dict(self.timings),
+            **self._success_summary(),
+        }
+
+    def _success_summary(self) -> dict[str, Any]:
+        """The learned method's predicted success: the chosen grasp's and each candidate's."""
+        if self.success.size == 0:
+            return {}
+        best = [
+            _finite_or_none(self.success[c, p]) if p >= 0 else None
+            for c, p in enumerate(self.best_paths)
+        ]
+        return {
+            "chosen_success": _finite_or_none(
+                self.success[self.chosen_candidate, self.chosen_path]
+            ),
+            "best_success": best,
+            "n_scored": int(np.isfinite(self.success).sum()),
         }
 
     def dropped_paths(self) -> list[dict[str, Any]]:
@@ -238,11 +258,13 @@ class GraspPlan:
     def _build(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> GraspPlan:
         config = dict(meta["config"])
         dropped = arrays.pop("dropped", np.zeros((0, 2)))
+        success = np.asarray(arrays.pop("success", np.zeros((0, 0))), dtype=np.float64)
         return cls(
             **{
                 name: np.asarray(array, dtype=_ARRAY_DTYPES[name]) for name, array in arrays.items()
             },
             dropped=np.asarray(dropped, dtype=np.int64).reshape(-1, 2),
+            success=success if success.size else np.zeros((0, 0)),
             table_z=float(meta["table_z"]),
             method=meta["method"],
             voxel_size=float(meta["voxel_size"]),
@@ -282,9 +304,10 @@ _ARRAY_DTYPES: dict[str, Any] = {
     "best_paths": np.int64,
     "best_scores": np.float64,
     "dropped": np.int64,
+    "success": np.float64,
 }
 # Arrays that plans written before them lack.
-_OPTIONAL_ARRAYS = ("dropped",)
+_OPTIONAL_ARRAYS = ("dropped", "success")
 
 
 def _finite_or_none(value: float) -> float | None:

@@ -66,6 +66,8 @@ __all__ = [
     "TrialResult",
     "collision_model_for",
     "object_placement",
+    "perceive",
+    "place_object",
     "run_trial",
 ]
 
@@ -110,9 +112,42 @@ def collision_model_for(
     return model
 
 
-def _perceive(
+def place_object(
+    world: World,
+    obj: GraspObject,
+    seed: int,
+    config: TrialConfig,
+    collision_cache: dict[str, CollisionModel] | None = None,
+    mass: float | None = None,
+) -> dict[str, float]:
+    """Put ``obj`` where trial ``seed`` places it and let it settle; returns the placement.
+
+    ``mass`` (kg) replaces the size rule's mass (an object set that ships real masses).
+    """
+    collision = collision_model_for(obj, config.physics, world.client, collision_cache)
+    placement = object_placement(seed, config)
+    assert obj.mesh is not None
+    world.body = add_object(
+        world.client,
+        obj.mesh,
+        collision,
+        mass=config.physics.object_mass(obj.size) if mass is None else mass,
+        # Dropped from 1 mm above the table: it settles at once.
+        position=np.array(
+            [placement["x"], placement["y"], config.table_z + 0.001 - collision.bottom]
+        ),
+        yaw=placement["yaw"],
+        physics=config.physics,
+    )
+    world.recorder.phase("settle")
+    world.step(world.seconds(0.15))
+    return placement
+
+
+def perceive(
     world: World, obj: GraspObject, config: TrialConfig, seed: int, rng: np.random.Generator
 ) -> np.ndarray:
+    """The object's points as the trial perceives them (cameras or surface, then the knobs)."""
     assert world.body is not None
     if config.perception == "cameras":
         points, _ = render_object_points(
@@ -164,28 +199,12 @@ def run_trial(
     )
     world = World(config)
     try:
-        collision = collision_model_for(obj, config.physics, world.client, collision_cache)
-        placement = object_placement(seed, config)
-        assert obj.mesh is not None
-        world.body = add_object(
-            world.client,
-            obj.mesh,
-            collision,
-            mass=config.physics.object_mass(obj.size),
-            # Dropped from 1 mm above the table: it settles at once.
-            position=np.array(
-                [placement["x"], placement["y"], config.table_z + 0.001 - collision.bottom]
-            ),
-            yaw=placement["yaw"],
-            physics=config.physics,
-        )
-        world.recorder.phase("settle")
-        world.step(world.seconds(0.15))
+        placement = place_object(world, obj, seed, config, collision_cache)
         physics_s = time.perf_counter() - tick
         report(0.15)
 
         tick = time.perf_counter()
-        points = _perceive(world, obj, config, seed, perception_rng)
+        points = perceive(world, obj, config, seed, perception_rng)
         perception_ms = (time.perf_counter() - tick) * 1e3
         report(0.3)
 

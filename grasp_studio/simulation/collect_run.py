@@ -1,0 +1,267 @@
+"""A collection run: scenes of many objects, in this process, on a process pool or on Ray,
+streamed to an output folder as each scene ends.
+
+Layout of the folder (:class:`OutcomeStore`):
+
+* ``run.json``: the settings; ``--resume`` continues only a run with the same ones;
+* ``trials.jsonl``: one line per finished scene (its record, with ``scene`` and ``file``),
+  appended and flushed after the scene's shard is on disk;
+* ``scenes/scene-NNNNNN.npz``: the scene's arrays (:func:`collect_scene`), written atomically.
+
+A scene's results depend on its seed alone, so a stopped run resumed later, with any worker
+count or backend, holds what an uninterrupted one would (lines in completion order).
+"""
+
+from __future__ import annotations
+
+import io
+import signal
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from grasp_studio.errors import GraspStudioError
+from grasp_studio.files import atomic_write_bytes
+from grasp_studio.simulation.collect import CollectConfig, SceneOutcomes, collect_scene
+from grasp_studio.simulation.trial_log import TrialLog
+
+if TYPE_CHECKING:
+    from grasp_studio.objects import GraspObject
+
+SCENES_FOLDER = "scenes"
+# Seconds a stopped run waits for its running scenes before ending their workers.
+STOP_GRACE_S = 30.0
+_POLL_S = 0.2
+
+
+@dataclass(frozen=True)
+class SceneTask:
+    """One scene to run: its number in the run, the object, the seed and the object's mass."""
+
+    number: int
+    object_index: int
+    seed: int
+    mass: float | None = None
+
+
+def scene_tasks(
+    n_objects: int, config: CollectConfig, masses: Sequence[float | None] | None = None
+) -> list[SceneTask]:
+    """Every scene of a run, in order: the scenes of object 0, then object 1, …"""
+    tasks: list[SceneTask] = []
+    for i in range(n_objects):
+        for k in range(config.scenes_per_object):
+            mass = None if masses is None else masses[i]
+            tasks.append(SceneTask(len(tasks), i, config.scene_seed(i, k), mass))
+    return tasks
+
+
+class OutcomeStore:
+    """The output folder of a run (module docstring); ``done`` holds the finished scenes."""
+
+    def __init__(self, folder: Path, settings: Mapping[str, Any], *, resume: bool) -> None:
+        self.folder = folder
+        self.log = TrialLog(folder, settings, resume=resume)
+        self.done = {int(r["scene"]) for r in self.log.records}
+        self.records = list(self.log.records)
+
+    def write(self, task: SceneTask, outcomes: SceneOutcomes) -> None:
+        """The scene's shard (atomically), then its line."""
+        record = {"scene": task.number, **outcomes.record, "file": None}
+        if outcomes.arrays:
+            name = f"{SCENES_FOLDER}/scene-{task.number:06d}.npz"
+            buffer = io.BytesIO()
+            np.savez_compressed(buffer, **outcomes.arrays)  # type: ignore[arg-type]
+            atomic_write_bytes(self.folder / name, buffer.getvalue())
+            record["file"] = name
+        self.log.write(record)
+        self.done.add(task.number)
+        self.records.append(record)
+
+    def close(self) -> None:
+        self.log.close()
+
+
+class _SceneRunner:
+    """A worker's state: the objects, the network and a collision-shape memo."""
+
+    def __init__(
+        self, objects: Sequence[GraspObject], checkpoint: str, threads: int | None
+    ) -> None:
+        import torch
+
+        from grasp_studio.predict import Predictor
+
+        if threads is not None:
+            torch.set_num_threads(threads)
+        self.objects = list(objects)
+        self.predictor = Predictor.from_checkpoint(checkpoint)
+        self.cache: dict[str, Any] = {}
+
+    def run(self, task: SceneTask, config: CollectConfig) -> tuple[SceneTask, SceneOutcomes]:
+        obj = self.objects[task.object_index]
+        outcomes = collect_scene(
+            obj, self.predictor, task.seed, config, mass=task.mass, collision_cache=self.cache
+        )
+        return task, outcomes
+
+
+_WORKER: _SceneRunner | None = None
+
+
+def _init_process(objects: Sequence[GraspObject], checkpoint: str) -> None:
+    global _WORKER  # one runner per pool process, built by the pool's initializer
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run owner's to handle
+    _WORKER = _SceneRunner(objects, checkpoint, threads=1)
+
+
+def _run_in_process(task: SceneTask, config: CollectConfig) -> tuple[SceneTask, SceneOutcomes]:
+    assert _WORKER is not None
+    return _WORKER.run(task, config)
+
+
+def run_collection(
+    objects: Sequence[GraspObject],
+    checkpoint: str | Path,
+    config: CollectConfig,
+    tasks: Sequence[SceneTask],
+    finished: Callable[[SceneTask, SceneOutcomes], None],
+    *,
+    workers: int = 1,
+    backend: str = "local",
+    ray_address: str | None = None,
+    stop: threading.Event | None = None,
+) -> None:
+    """Run ``tasks``, handing each finished scene to ``finished`` (in completion order).
+
+    When ``stop`` is set no new scene starts; running ones get :data:`STOP_GRACE_S` seconds.
+
+    Raises:
+        GraspStudioError: bad worker count or backend, or Ray requested but not installed.
+    """
+    if workers < 1:
+        raise GraspStudioError("workers must be at least 1")
+    if backend not in ("local", "ray"):
+        raise GraspStudioError(f"unknown backend {backend!r}: use local or ray")
+    stop = stop or threading.Event()
+    if not tasks:
+        return
+    if backend == "ray":
+        _run_ray(objects, str(checkpoint), config, tasks, finished, workers, ray_address, stop)
+    elif workers == 1:
+        runner = _SceneRunner(objects, str(checkpoint), threads=None)
+        for task in tasks:
+            if stop.is_set():
+                break
+            finished(*runner.run(task, config))
+    else:
+        _run_pool(objects, str(checkpoint), config, tasks, finished, workers, stop)
+
+
+def _run_pool(
+    objects: Sequence[GraspObject],
+    checkpoint: str,
+    config: CollectConfig,
+    tasks: Sequence[SceneTask],
+    finished: Callable[[SceneTask, SceneOutcomes], None],
+    workers: int,
+    stop: threading.Event,
+) -> None:
+    import multiprocessing
+
+    pool = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_init_process,
+        initargs=(list(objects), checkpoint),
+    )
+    processes: list[Any] = []
+    clean = False
+    try:
+        queue = deque(tasks)
+        pending: dict[Future, SceneTask] = {}
+        deadline: float | None = None
+        while queue or pending:
+            if stop.is_set() and deadline is None:
+                queue.clear()
+                deadline = time.monotonic() + STOP_GRACE_S
+            if deadline is not None and time.monotonic() >= deadline:
+                break
+            while queue and len(pending) < workers:
+                task = queue.popleft()
+                pending[pool.submit(_run_in_process, task, config)] = task
+            processes = list(getattr(pool, "_processes", {}).values())
+            done, _ = wait(pending, timeout=_POLL_S, return_when=FIRST_COMPLETED)
+            for future in done:
+                pending.pop(future)
+                finished(*future.result())
+        clean = not pending
+    finally:
+        pool.shutdown(wait=clean, cancel_futures=True)
+        if not clean:  # scenes still running: end their workers, leave no orphan behind
+            for process in processes:
+                if process.is_alive():
+                    process.terminate()
+                process.join(timeout=5.0)
+
+
+def _run_ray(
+    objects: Sequence[GraspObject],
+    checkpoint: str,
+    config: CollectConfig,
+    tasks: Sequence[SceneTask],
+    finished: Callable[[SceneTask, SceneOutcomes], None],
+    workers: int,
+    ray_address: str | None,
+    stop: threading.Event,
+) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise GraspStudioError("the ray backend needs ray: pip install 'ray[default]'") from None
+    if not ray.is_initialized():
+        ray.init(address=ray_address, include_dashboard=False, log_to_driver=False)
+    actor_class = ray.remote(num_cpus=1)(_RaySceneActor)
+    actors: list[Any] = []
+    try:
+        objects_ref = ray.put(list(objects))
+        actors = [actor_class.remote(objects_ref, checkpoint) for _ in range(workers)]
+        queue = deque(tasks)
+        idle = list(actors)
+        in_flight: dict[Any, Any] = {}
+        deadline: float | None = None
+        while queue or in_flight:
+            if stop.is_set() and deadline is None:
+                queue.clear()
+                deadline = time.monotonic() + STOP_GRACE_S
+            if deadline is not None and time.monotonic() >= deadline:
+                break
+            while idle and queue:
+                actor = idle.pop()
+                in_flight[actor.run.remote(queue.popleft(), config)] = actor
+            ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=_POLL_S)
+            for ref in ready:
+                idle.append(in_flight.pop(ref))
+                finished(*ray.get(ref))
+    finally:
+        for actor in actors:
+            ray.kill(actor)
+
+
+class _RaySceneActor:
+    """Ray actor around :class:`_SceneRunner` (one network load per actor)."""
+
+    def __init__(self, objects: Sequence[GraspObject], checkpoint: str) -> None:
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        self.runner = _SceneRunner(objects, checkpoint, threads=1)
+
+    def run(self, task: SceneTask, config: CollectConfig) -> tuple[SceneTask, SceneOutcomes]:
+        return self.runner.run(task, config)
