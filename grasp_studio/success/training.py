@@ -283,7 +283,7 @@ def _fit_network(
             loss.backward()
             optimiser.step()
             schedule.step()
-            total += float(loss) * len(batch)
+            total += float(loss.detach()) * len(batch)
         log.append({"epoch": epoch + 1, "loss": total / len(labels)})
         if config.max_minutes > 0 and time.monotonic() - start > 60.0 * config.max_minutes:
             break
