@@ -24,11 +24,11 @@ from grasp_studio.studio.networks import NetworkRegistry
 from grasp_studio.studio.session import PipelineRequest, StudioSession
 
 
-def planner_config(clusters: int) -> Any:
-    """Planner settings for the studio's cluster knob (0: the planner's size rule)."""
+def planner_config(clusters: int, method: str = "improved") -> Any:
+    """Planner settings for the studio's planner and cluster knobs (0: the size rule)."""
     from grasp_studio.planner import PlannerConfig
 
-    return PlannerConfig(n_clusters=clusters if clusters > 0 else None)
+    return PlannerConfig(method=method, n_clusters=clusters if clusters > 0 else None)  # type: ignore[arg-type]
 
 
 class CleaningCache:
@@ -78,7 +78,7 @@ def compute_pipeline(request: PipelineRequest, registry: NetworkRegistry, table_
     from grasp_studio.pipeline import run_pipeline
     from grasp_studio.planner import plan_on_labels
 
-    config = planner_config(request.clusters)
+    config = planner_config(request.clusters, request.planner)
     predictor = registry.get(request.network)
     result = run_pipeline(
         request.points,
@@ -146,7 +146,7 @@ def trial_config(session: StudioSession, table_z: float) -> Any:
         density=session.density,
         noise=session.noise_voxels,
         threshold=session.threshold,
-        planner=planner_config(session.clusters),
+        planner=planner_config(session.clusters, session.planner),
         table_z=table_z,
     )
 

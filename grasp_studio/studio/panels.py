@@ -20,6 +20,7 @@ import numpy as np
 from grasp_studio.studio.catalogue import MAX_UPLOAD_BYTES, UPLOAD_SUFFIXES
 from grasp_studio.studio.colors import SCORE_COLORMAP, colorbar_image, histogram_image
 from grasp_studio.studio.painting import BRUSH_CLASSES
+from grasp_studio.studio.success_view import FAN_COLOURINGS
 
 if TYPE_CHECKING:
     from grasp_studio.studio.view import ClientView
@@ -30,6 +31,7 @@ Hotkey = Literal["B", "E", "G", "I", "N", "P", "Z"]
 Modifier = Literal["cmd/ctrl", "cmd/ctrl+shift"]
 
 DEFAULT_POINT_SIZE_MM = 2.0
+PLANNERS = ("improved", "learned", "paper")
 SHORTCUTS = """**Mouse** — drag: orbit · Shift+drag on the object: paint ·
 Ctrl+Shift+drag: erase · Ctrl+drag: box select · with *Paint mode* on, a plain drag paints.
 
@@ -107,6 +109,17 @@ def predict_panel(gui: Any, view: ClientView) -> dict[str, Any]:
             ("Predicted voxels", "Painted labels"),
             hint="Painted labels: what the planner does with perfect labels",
         ),
+        "planner": gui.add_dropdown(
+            "Planner",
+            PLANNERS,
+            initial_value="improved",
+            hint="learned: the improved planner's checked grasps ranked by predicted success",
+        ),
+        "fan_colour": gui.add_dropdown(
+            "Colour paths by",
+            FAN_COLOURINGS,
+            hint="predicted success: the learned planner's P(success), green = likely to hold",
+        ),
         "clusters": gui.add_slider("Clusters m (0: size rule)", 0, 8, 1, 0),
         "show_clusters": gui.add_checkbox("Show clusters", True),
         "show_fan": gui.add_checkbox("Show path fans", True),
@@ -121,6 +134,7 @@ def predict_panel(gui: Any, view: ClientView) -> dict[str, Any]:
         "candidate": gui.add_dropdown("Grasp candidate", ["chosen"]),
         "busy": gui.add_progress_bar(100, animated=True, visible=False),
         "plan_info": gui.add_markdown(""),
+        "top_candidates": gui.add_markdown(""),
     }
     gui.add_markdown("**Path score** (low = more free space = better)")
     h["colorbar"] = gui.add_image(colorbar_image(SCORE_COLORMAP), format="png")
@@ -214,6 +228,8 @@ def bind_panels(view: ClientView) -> None:
     on(g.network, lambda: view.set_network(g.network.value), "Network")
     on(g.threshold, lambda: view.set_knob(threshold=g.threshold.value), "Threshold")
     on(g.clusters, lambda: view.set_knob(clusters=g.clusters.value), "Clusters")
+    on(g.planner, lambda: view.set_knob(planner=g.planner.value), "Planner")
+    on(g.fan_colour, plan.draw, "Display")
     on(
         g.plan_from,
         lambda: view.set_knob(plan_from_labels=g.plan_from.value == "Painted labels"),

@@ -34,6 +34,12 @@ from grasp_studio.studio.colors import (
 )
 from grasp_studio.studio.drawing import draw_gripper, draw_voxels, fan_length, fan_lines
 from grasp_studio.studio.panels import guarded
+from grasp_studio.studio.success_view import (
+    SUCCESS_COLORMAP,
+    fan_values,
+    success_note,
+    top_candidates_table,
+)
 
 if TYPE_CHECKING:
     from grasp_studio.studio.view import ClientView
@@ -87,6 +93,7 @@ class PlanView:
         scene.remove_by_name("/grasp")
         self.gripper = {}
         if plan is None:
+            g.top_candidates.content = ""
             self._sync_fan_toggles(0, -1)
             g.plan_info.content = f"**No grasp:** {result.error}{best_guess_note(result)}"
             g.histogram.image = histogram_image(np.zeros(0), value_range=(0, 1))
@@ -176,16 +183,17 @@ class PlanView:
         scores_range: tuple[float, float],
     ) -> None:
         scene, name = self.view.client.scene, f"/plan/fans/{c}"
+        values, feasible, by_success = fan_values(plan, c, str(self.view.gui.fan_colour.value))
         lines = fan_lines(
             plan.centroids[c],
             plan.approach_directions,
-            plan.scores[c],
+            values,
             table_ok,
-            plan.feasible[c],
+            feasible,
             length=length,
             top=TOP_PATHS,
-            score_range=scores_range,
-            colormap=SCORE_COLORMAP,
+            score_range=(0.0, 1.0) if by_success else scores_range,
+            colormap=SUCCESS_COLORMAP if by_success else SCORE_COLORMAP,
         )
         layers = (
             ("faint", lines.faint, lines.faint_colors, 1.0),
@@ -331,8 +339,9 @@ class PlanView:
             f"candidate {picked}: best path {plan.best_paths[picked]} "
             f"(score {plan.best_scores[picked]:.2f}) · "
             f"table removed {removed:,} of {plan.scores.size:,} paths"
-            f"{dropped_note(plan)}{best_guess_note(result)}"
+            f"{success_note(plan, picked)}{dropped_note(plan)}{best_guess_note(result)}"
         )
+        g.top_candidates.content = top_candidates_table(plan)
 
     def picked_candidate(self) -> int:
         """The candidate chosen in the dropdown (the planner's choice by default)."""

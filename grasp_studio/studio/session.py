@@ -97,6 +97,7 @@ class PipelineRequest:
     clusters: int
     seed: int
     plan_labels: np.ndarray | None = None
+    planner: str = "improved"
 
 
 class StudioSession:
@@ -131,6 +132,7 @@ class StudioSession:
         self.network = next(iter(NETWORKS))
         self.threshold = 0.5
         self.clusters = 0
+        self.planner = "improved"
         self.plan_from_labels = False
         self.result: Any = None
         self.result_generation = -1
@@ -224,6 +226,7 @@ class StudioSession:
             clusters=self.clusters,
             seed=self.seed,
             plan_labels=self.input_labels.copy() if self.plan_from_labels else None,
+            planner=self.planner,
         )
 
     def accept(self, request: PipelineRequest, result: Any) -> bool:

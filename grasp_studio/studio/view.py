@@ -249,8 +249,11 @@ class ClientView:
         threshold: float | None = None,
         clusters: int | None = None,
         plan_from_labels: bool | None = None,
+        planner: str | None = None,
     ) -> None:
-        """Threshold / clusters / plan source: re-plan (the prediction comes from the cache)."""
+        """Threshold / clusters / plan source / planner: re-plan (the prediction is cached)."""
+        if planner is not None:
+            self.session.planner = planner
         if threshold is not None:
             self.session.threshold = float(threshold)
         if clusters is not None:
