@@ -86,7 +86,7 @@ def plan_learned(
     tick = time.perf_counter()
     pairs = shortlist(plan, config.scored_per_candidate)
     candidates, paths = pairs[:, 0], pairs[:, 1]
-    cloud = object_cloud(plan.object_points, plan.graspable_points, table_z, model.info.features)
+    cloud = object_cloud(plan.voxel_points, plan.graspable_points, table_z, model.info.features)
     positions = (
         plan.centroids[candidates]
         + plan.depths[candidates, paths, None] * (plan.approach_directions[paths])

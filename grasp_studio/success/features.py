@@ -12,8 +12,10 @@ space the palm sweeps. Channels:
 Cells are stored in Morton (Z-) order, channels last: the 2³ blocks of every level of the
 network's strided convolutions are then contiguous (:func:`morton_order`).
 
-The points are first reduced to their mean per metric cell of one grid cell (a fixed cost
-per object, whatever the cloud's density), as the planner's voxel means are.
+The object is read from the planner's voxel means (``GraspPlan.voxel_points``, one mean
+point per voxel of its 32³ grid: :func:`planner_voxels` computes them from the points) and
+the graspable part from its points, both reduced to their mean per metric cell of one grid
+cell: a fixed cost per object, whatever the cloud's density.
 
 **Numbers** (:data:`NUMBER_NAMES`), each scaled to about unit range: the opening over the
 largest opening; the table's upward normal in the grasp frame (its z component is the
@@ -33,6 +35,7 @@ import numpy as np
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.grasp import FRANKA_LIKE, GripperSpec
 from grasp_studio.planner.geometry import cross, voxel_means
+from grasp_studio.voxelize import grid_transform_for
 
 CHANNELS: tuple[str, ...] = ("occupied", "graspable")
 NUMBER_NAMES: tuple[str, ...] = (
@@ -82,7 +85,7 @@ class ObjectCloud:
         points: (s, 3) mean object point per metric cell.
         graspable: (t, 3) mean graspable point per metric cell.
         table_z: Table height.
-        centroid: (3,) centroid of the object's points.
+        centroid: (3,) centroid of the object's voxel means.
         top: Highest object point's z.
         size: Longest side of the object's points' bounding box.
     """
@@ -95,18 +98,25 @@ class ObjectCloud:
     size: float
 
 
+def planner_voxels(object_points: np.ndarray) -> np.ndarray:
+    """The planner's voxel means of an object's points (``GraspPlan.voxel_points``)."""
+    transform = grid_transform_for(object_points)
+    return voxel_means(np.asarray(object_points), transform.voxel_size, transform.origin)[0]
+
+
 def object_cloud(
-    object_points: np.ndarray,
+    voxel_points: np.ndarray,
     graspable_points: np.ndarray,
     table_z: float,
     config: FeatureConfig = FeatureConfig(),
 ) -> ObjectCloud:
-    """Reduce an object's points (and its graspable part's) for :func:`grasp_features`.
+    """Reduce an object (the planner's voxel means) and its graspable part's points for
+    :func:`grasp_features`.
 
     Raises:
         GraspStudioError: no object point.
     """
-    points = np.asarray(object_points, dtype=np.float64).reshape(-1, 3)
+    points = np.asarray(voxel_points, dtype=np.float64).reshape(-1, 3)
     if len(points) == 0:
         raise GraspStudioError("no object point: nothing to describe a grasp by")
     graspable = np.asarray(graspable_points, dtype=np.float64).reshape(-1, 3)

@@ -96,7 +96,12 @@ def load_outcomes(folders: list[Path], grid: int = 16) -> tuple[OutcomeSet, dict
     Raises:
         GraspStudioError: a folder without a collection, or no outcome at all.
     """
-    from grasp_studio.success.features import FeatureConfig, grasp_features, object_cloud
+    from grasp_studio.success.features import (
+        FeatureConfig,
+        grasp_features,
+        object_cloud,
+        planner_voxels,
+    )
 
     config = FeatureConfig(grid=grid)
     parts: dict[str, list[np.ndarray]] = {k: [] for k in OutcomeSet.__dataclass_fields__}
@@ -119,7 +124,7 @@ def load_outcomes(folders: list[Path], grid: int = 16) -> tuple[OutcomeSet, dict
             with np.load(folder / record["file"], allow_pickle=False) as shard:
                 arrays = {name: shard[name] for name in shard.files}
             cloud = object_cloud(
-                arrays["object_points"],
+                planner_voxels(arrays["object_points"]),
                 arrays["graspable_points"],
                 float(arrays["table_z"]),
                 config,
