@@ -223,10 +223,15 @@ def ranking_figures(
 
 
 def figures(probabilities: np.ndarray, data: OutcomeSet) -> dict[str, Any]:
-    """Held-out AUC, accuracy at 0.5 and the ranking figures."""
+    """Held-out AUC (all candidates, and the checked ones only), accuracy at 0.5 and the
+    ranking figures."""
     predicted = probabilities >= 0.5
+    checked = np.isin(data.kind, (0, 1))
     return {
         "auc": auc(probabilities, data.success),
+        # On the candidates that passed every check: the set the learned planner ranks.
+        "auc_checked": auc(probabilities[checked], data.success[checked]),
+        "checked_base_rate": float(data.success[checked].mean()) if checked.any() else None,
         "accuracy": float((predicted == data.success).mean()),
         "base_rate": float(data.success.mean()),
         **ranking_figures(probabilities, data),
