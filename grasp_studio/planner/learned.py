@@ -8,7 +8,9 @@
    still shortlists, the model ranks.
 3. In order of predicted success, the first grasp that passes the clearance check
    (:mod:`~grasp_studio.planner.clearance`) is chosen; those that fail are dropped with
-   their reason, as the improved method drops them (``max_dropped`` at most).
+   their reason, as the improved method drops them (``max_dropped`` at most). Should none
+   of the scored ones clear, the other checked paths follow by the paper's score, as the
+   improved method would try them.
 
 The model never moves a grasp: every grasp it can choose is one the improved method
 checked, table, object and clearance checks included.
@@ -102,19 +104,24 @@ def plan_learned(
     success = np.full(plan.reasons.shape, np.nan)
     success[candidates, paths] = predicted
     reasons = plan.reasons.copy()
-    # Paths the shortlist left out stay checked but unranked: they cannot be chosen.
+    # Paths the shortlist left out stay checked but unranked: chosen only when no scored
+    # path clears, by the paper's score.
     scored = np.zeros(reasons.shape, dtype=bool)
     scored[candidates, paths] = True
+    unranked = np.argwhere((reasons == FEASIBLE) & ~scored)
     reasons[(reasons == FEASIBLE) & ~scored] = NOT_CHECKED
+    order = [(int(c), int(p)) for c, p in pairs[np.argsort(-predicted, kind="stable")]]
+    by_score = np.argsort(plan.scores[unranked[:, 0], unranked[:, 1]], kind="stable")
+    order += [(int(c), int(p)) for c, p in unranked[by_score]]
     dropped: list[tuple[int, int]] = []
     chosen: tuple[int, int] | None = None
-    for row in np.argsort(-predicted, kind="stable"):
-        c, p = int(candidates[row]), int(paths[row])
+    for c, p in order:
         reason = clearance_reason(
             plan.path_grasp(c, p), plan.voxel_points, plan.voxel_size, gripper
         )
         if reason is None:
             chosen = (c, p)
+            reasons[c, p] = FEASIBLE
             break
         reasons[c, p] = reason
         dropped.append((c, p))
@@ -124,12 +131,12 @@ def plan_learned(
         failed = sorted({REASONS[reasons[c, p]] for c, p in dropped}) or ["no path passed"]
         raise PlanningError(
             "no_feasible_path",
-            f"no grasp the success model ranked clears the object ({', '.join(failed)})",
+            f"no checked grasp clears the object ({', '.join(failed)})",
         )
-    ranked = np.where(reasons == FEASIBLE, success, -np.inf)
-    best_paths = np.where(np.isfinite(ranked).any(axis=1), np.argmax(ranked, axis=1), -1).astype(
-        np.int64
-    )
+    ranked = np.where(reasons == FEASIBLE, np.nan_to_num(success, nan=-1.0), -np.inf)
+    best_paths = np.where(np.isfinite(ranked).any(axis=1), np.argmax(ranked, axis=1), -1)
+    best_paths = best_paths.astype(np.int64)
+    best_paths[chosen[0]] = chosen[1]
     best_scores = np.array(
         [plan.scores[c, p] if p >= 0 else np.nan for c, p in enumerate(best_paths)]
     )

@@ -44,9 +44,13 @@ def success_note(plan: Any, candidate: int) -> str:
     path = int(plan.best_paths[candidate])
     value = plan.success[candidate, path] if path >= 0 else np.nan
     chosen = plan.success[plan.chosen_candidate, plan.chosen_path]
-    picked = f"{value:.2f}" if np.isfinite(value) else "not scored"
+
+    def shown(p: float) -> str:
+        return f"{p:.2f}" if np.isfinite(p) else "not scored"
+
     return (
-        f"  \n**P(success)** chosen grasp **{chosen:.2f}** · candidate {candidate}: {picked} · "
+        f"  \n**P(success)** chosen grasp **{shown(chosen)}** · candidate {candidate}: "
+        f"{shown(value)} · "
         f"{int(np.isfinite(plan.success).sum())} paths scored"
     )
 
