@@ -19,6 +19,8 @@ from grasp_studio.success import SuccessTrainConfig
 
 if TYPE_CHECKING:
     from grasp_studio.objects import GraspObject
+    from grasp_studio.simulation.collect import SceneOutcomes
+    from grasp_studio.simulation.collect_run import SceneTask
 
 MASSES_FILE = "masses.csv"
 # ``generated-train:K``: K generated objects of every generator category, from seed
@@ -188,7 +190,7 @@ def collect(options: CollectOptions) -> None:
         file=sys.stderr,
     )
 
-    def finished(task, scene) -> None:  # type: ignore[no-untyped-def]
+    def finished(task: SceneTask, scene: SceneOutcomes) -> None:
         nonlocal outcomes, successes
         scene.record["source"] = sources[task.object_index]
         store.write(task, scene)
