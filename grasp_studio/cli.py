@@ -72,6 +72,11 @@ COMMANDS: dict[str, Command] = {
         "Time the chain (cleaning, voxelize, predict, plan, total) per network; medians after "
         "a warm-up.",
     ),
+    "grasps": Command(
+        "grasps",
+        "grasps",
+        "Grasp outcomes from the simulator (collect) and the success model (train).",
+    ),
     "data": Command(
         "data",
         "data",

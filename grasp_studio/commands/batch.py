@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal, NoReturn
 import tyro
 
 from grasp_studio.errors import GraspStudioError
+from grasp_studio.planner import Method
 from grasp_studio.resources import DEFAULT_CHECKPOINT, missing_dataset_hint
 from grasp_studio.simulation import BatchConfig
 
@@ -91,7 +92,8 @@ class TrialOptions:
     Attributes:
         perception: cameras (simulated depth cameras) or complete (the whole surface).
         checkpoint: Network checkpoint (.safetensors).
-        planner: paper (the paper's procedure) or improved.
+        planner: paper (the paper's procedure), improved, or learned (the improved one's
+            checked paths ranked by predicted success).
         graspable: What the planner plans on: learned (the network's part), geometry, or
             learned+fallback (geometry when the learned part gives no grasp).
         denoise: Clean the perceived points before voxelizing (table crop, statistical
@@ -103,7 +105,7 @@ class TrialOptions:
 
     perception: Literal["cameras", "complete"] = "cameras"
     checkpoint: Path = DEFAULT_CHECKPOINT
-    planner: Literal["paper", "improved"] = "improved"
+    planner: Method = "improved"
     graspable: Annotated[
         Literal["learned", "learned+fallback", "geometry"] | None,
         tyro.conf.arg(metavar="{learned,learned+fallback,geometry}"),

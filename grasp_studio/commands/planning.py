@@ -20,6 +20,7 @@ from grasp_studio.commands import (
     JsonFlag,
 )
 from grasp_studio.errors import GraspStudioError
+from grasp_studio.planner import Method
 
 if TYPE_CHECKING:
     import numpy as np
@@ -80,7 +81,8 @@ class PlanConfig:
         checkpoint: Network checkpoint (.safetensors).
         table_z: Height of the table plane in the object's frame.
         threshold: Probability at or above which a voxel counts as graspable.
-        method: Planner: the paper's procedure or the improved one.
+        method: Planner: the paper's procedure, the improved one, or learned (the improved
+            one's checked paths ranked by predicted success).
         graspable: What the planner plans on: learned (the network's part), learned+fallback
             (geometry when the learned part gives no grasp), geometry, or auto (by method:
             paper learned, improved learned+fallback).
@@ -96,7 +98,7 @@ class PlanConfig:
     checkpoint: Path = DEFAULT_CHECKPOINT
     table_z: float = 0.0
     threshold: float = 0.5
-    method: Literal["paper", "improved"] = "improved"
+    method: Method = "improved"
     graspable: Literal["auto", "learned", "learned+fallback", "geometry"] = "auto"
     no_denoise: bool = False
     n_points: int = 20_000
@@ -203,7 +205,7 @@ class BenchConfig:
     repeats: int = 20
     warmup: int = 3
     n_points: int = 20_000
-    method: Literal["paper", "improved"] = "improved"
+    method: Method = "improved"
     threshold: float = 0.5
     tta: bool = False
     device: str = "cpu"

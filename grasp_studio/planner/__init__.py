@@ -20,6 +20,7 @@ Modules, in pipeline order:
   per-point graspable labels (what the chain, the studio and the trials call).
 """
 
+from grasp_studio.planner.clearance import clearance_reason
 from grasp_studio.planner.clusters import cluster_count, cluster_points, snap_to_part
 from grasp_studio.planner.config import (
     GRASPABLE_SOURCES,
@@ -37,6 +38,7 @@ from grasp_studio.planner.fallback import (
 from grasp_studio.planner.geometry import (
     AXIS_SOURCES,
     closing_directions,
+    cross,
     fibonacci_sphere,
     local_axes,
     part_extent,
@@ -44,6 +46,7 @@ from grasp_studio.planner.geometry import (
     voxel_means,
 )
 from grasp_studio.planner.improved import ObjectChecks
+from grasp_studio.planner.learned import all_paths_checked, plan_learned, success_model_path
 from grasp_studio.planner.on_labels import PlanAttempt, plan_on_labels
 from grasp_studio.planner.paths import ObjectSamples, PathFans
 from grasp_studio.planner.plan import plan_grasp
@@ -97,9 +100,12 @@ __all__ = [
     "PlannerConfig",
     "PlanningError",
     "SourcedAttempt",
+    "all_paths_checked",
+    "clearance_reason",
     "closing_directions",
     "cluster_count",
     "cluster_points",
+    "cross",
     "fibonacci_sphere",
     "geometric_graspable_voxels",
     "local_axes",
@@ -108,10 +114,12 @@ __all__ = [
     "path_angles",
     "path_scores",
     "plan_grasp",
+    "plan_learned",
     "plan_on_labels",
     "plan_on_voxels",
     "principal_axis",
     "snap_to_part",
+    "success_model_path",
     "table_depth_limits",
     "voxel_means",
 ]

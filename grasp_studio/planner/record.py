@@ -51,6 +51,8 @@ class GraspPlan:
         dropped: (k, 2) ``(candidate, path)`` of each path the clearance check dropped, in
             the order they were tried (their reason is in :attr:`reasons`, their grasp in
             :meth:`path_grasp`); empty for the paper's method.
+        success: (m, N) predicted P(success) of each path the learned method scored (NaN for
+            the others); empty (0, 0) for the other methods.
     """
 
     object_points: np.ndarray
@@ -77,6 +79,7 @@ class GraspPlan:
     seed: int = 0
     timings: dict[str, float] = field(default_factory=dict)
     dropped: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
+    success: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     # The records' fields under the plan's own names (also the names in its files).
     @property
@@ -181,6 +184,23 @@ class GraspPlan:
             "reasons": self.reason_counts(),
             "dropped": self.dropped_paths(),
             "timings": dict(self.timings),
+            **self._success_summary(),
+        }
+
+    def _success_summary(self) -> dict[str, Any]:
+        """The learned method's predicted success: the chosen grasp's and each candidate's."""
+        if self.success.size == 0:
+            return {}
+        best = [
+            _finite_or_none(self.success[c, p]) if p >= 0 else None
+            for c, p in enumerate(self.best_paths)
+        ]
+        return {
+            "chosen_success": _finite_or_none(
+                self.success[self.chosen_candidate, self.chosen_path]
+            ),
+            "best_success": best,
+            "n_scored": int(np.isfinite(self.success).sum()),
         }
 
     def dropped_paths(self) -> list[dict[str, Any]]:
@@ -272,6 +292,7 @@ class GraspPlan:
             name: np.asarray(array, dtype=_ARRAY_DTYPES[name]) for name, array in arrays.items()
         }
         dropped = typed.pop("dropped", np.zeros((0, 2), dtype=np.int64))
+        success = typed.pop("success", np.zeros((0, 0)))
         samples = ObjectSamples(
             voxel_size=float(meta["voxel_size"]),
             **{name: typed.pop(name) for name in ("voxel_points", "score_points", "score_weights")},
@@ -296,6 +317,7 @@ class GraspPlan:
             samples=samples,
             paths=paths,
             dropped=dropped.reshape(-1, 2),
+            success=success if success.size else np.zeros((0, 0)),
             table_z=float(meta["table_z"]),
             method=meta["method"],
             chosen_candidate=int(meta["chosen_candidate"]),
@@ -334,9 +356,10 @@ _ARRAY_DTYPES: dict[str, Any] = {
     "best_paths": np.int64,
     "best_scores": np.float64,
     "dropped": np.int64,
+    "success": np.float64,
 }
 # Arrays that plans written before them lack.
-_OPTIONAL_ARRAYS = ("dropped",)
+_OPTIONAL_ARRAYS = ("dropped", "success")
 
 
 def _finite_or_none(value: float) -> float | None:

@@ -18,6 +18,13 @@ if TYPE_CHECKING:
         trial_seeds,
     )
     from grasp_studio.simulation.batch_config import STOP_GRACE_S, Backend, BatchConfig
+    from grasp_studio.simulation.collect import CollectConfig, SceneOutcomes
+    from grasp_studio.simulation.collect_run import (
+        OutcomeStore,
+        SceneTask,
+        run_collection,
+        scene_tasks,
+    )
     from grasp_studio.simulation.perception import (
         CameraRig,
         degrade_points,
@@ -48,6 +55,12 @@ _HOMES: dict[str, str] = {
     "STOP_GRACE_S": "batch_config",
     "Backend": "batch_config",
     "BatchConfig": "batch_config",
+    "CollectConfig": "collect",
+    "SceneOutcomes": "collect",
+    "OutcomeStore": "collect_run",
+    "SceneTask": "collect_run",
+    "run_collection": "collect_run",
+    "scene_tasks": "collect_run",
     "CameraRig": "perception",
     "degrade_points": "perception",
     "degrade_points_indexed": "perception",
@@ -74,10 +87,14 @@ __all__ = [
     "Backend",
     "BatchConfig",
     "CameraRig",
+    "CollectConfig",
+    "OutcomeStore",
     "PhysicsConfig",
     "Replay",
     "ReplayError",
     "SceneError",
+    "SceneOutcomes",
+    "SceneTask",
     "TrialConfig",
     "TrialLog",
     "TrialResult",
@@ -87,8 +104,10 @@ __all__ = [
     "object_placement",
     "objects_digest",
     "result_from_record",
+    "run_collection",
     "run_trial",
     "run_trials",
+    "scene_tasks",
     "trial_seeds",
 ]
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
@@ -79,8 +79,8 @@ def settings_digest(settings: Mapping[str, Any]) -> str:
     return hashlib.sha256(canonical.encode("utf-8")).hexdigest()[:16]
 
 
-def check_record(record: Mapping[str, Any], stamp: str) -> None:
-    """Check one record's fields and types, and that this run (``stamp``) wrote it.
+def check_stamp(record: Mapping[str, Any], stamp: str) -> None:
+    """Check that this run (``stamp``) wrote ``record``.
 
     Raises:
         ValueError: the problem, in a few words.
@@ -91,6 +91,14 @@ def check_record(record: Mapping[str, Any], stamp: str) -> None:
             if RUN_KEY in record
             else "not stamped with its run (written by an older version or by hand)"
         )
+
+
+def check_trial_fields(record: Mapping[str, Any]) -> None:
+    """Check a trial record's fields and types.
+
+    Raises:
+        ValueError: the problem, in a few words.
+    """
     for fields, required in ((_RECORD_FIELDS, True), (_OPTIONAL_FIELDS, False)):
         for name, types in fields.items():
             if name not in record:
@@ -133,12 +141,15 @@ def _short(value: object) -> str:
     return text[:13] + "…'" if isinstance(value, str) and len(value) > 40 else text
 
 
-def _read_records(path: Path, stamp: str) -> list[dict[str, Any]]:
+RecordCheck = Callable[[Mapping[str, Any]], None]
+
+
+def _read_records(path: Path, stamp: str, check: RecordCheck) -> list[dict[str, Any]]:
     """The records of a trials log; a last line torn by a kill is dropped from the file.
 
     Raises:
         GraspStudioError: a damaged line other than the last, or a record that fails
-            :func:`check_record`.
+            :func:`check_stamp` or ``check``.
     """
     text = path.read_text(encoding="utf-8", errors="replace")
     lines = text.split("\n")
@@ -157,7 +168,8 @@ def _read_records(path: Path, stamp: str) -> list[dict[str, Any]]:
                 f"{path}: line {number} is not a trial record ({error})"
             ) from None
         try:
-            check_record(record, stamp)
+            check_stamp(record, stamp)
+            check(record)
         except ValueError as error:
             raise GraspStudioError(
                 f"--resume: {path} line {number} is not a trial of this run ({error}); "
@@ -188,8 +200,11 @@ class TrialLog:
         *,
         resume: bool,
         lock: FolderLock | None = None,
+        check: RecordCheck = check_trial_fields,
     ) -> None:
         """Open the log of ``folder`` for a batch run with ``settings``.
+
+        ``check``: what a record read back must hold (default: a trial's fields and types).
 
         ``lock``: the folder's lock if the command took it already (the log releases it on
         :meth:`close`); else the log takes it.
@@ -227,7 +242,7 @@ class TrialLog:
                         f"--resume: {self.path} was run with other settings ({shown}); resume with "
                         "the same ones or use another --out"
                     )
-                self.records = _read_records(self.path, self.stamp)
+                self.records = _read_records(self.path, self.stamp, check)
             elif self.path.is_file() and self.path.stat().st_size > 0:
                 raise GraspStudioError(
                     f"{self.path} holds the trials of an earlier run: --resume to complete it, or "

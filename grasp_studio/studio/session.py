@@ -101,6 +101,7 @@ class PipelineRequest:
     clusters: int
     seed: int
     plan_labels: np.ndarray | None = None
+    planner: str = "improved"
 
 
 class LabelConflictError(StudioError):
@@ -155,6 +156,7 @@ class StudioSession:
         self.network = next(iter(NETWORKS))
         self.threshold = 0.5
         self.clusters = 0
+        self.planner = "improved"
         self.plan_from_labels = False
         self.result: Any = None
         self.result_generation = -1
@@ -251,6 +253,7 @@ class StudioSession:
             clusters=self.clusters,
             seed=self.seed,
             plan_labels=self.input_labels.copy() if self.plan_from_labels else None,
+            planner=self.planner,
         )
 
     def accept(self, request: PipelineRequest, result: Any) -> bool:
