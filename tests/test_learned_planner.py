@@ -89,13 +89,13 @@ def test_plan_record_keeps_the_predicted_success(
         table_z=0.0,
         config=PlannerConfig(method="learned", success_model=str(model_path)),
     )
-    again = GraspPlan.from_json(plan.to_json())
+    again = GraspPlan.from_dict(plan.to_dict())
     np.testing.assert_array_equal(again.success, plan.success)
     plan.to_npz(tmp_path / "plan.npz")
     np.testing.assert_array_equal(GraspPlan.from_npz(tmp_path / "plan.npz").success, plan.success)
     improved = plan_grasp(points, graspable, table_z=0.0, config=PlannerConfig())
     assert improved.success.size == 0 and "chosen_success" not in improved.summary()
-    assert GraspPlan.from_json(improved.to_json()).success.size == 0
+    assert GraspPlan.from_dict(improved.to_dict()).success.size == 0
 
 
 def test_missing_success_model_is_a_clear_error(

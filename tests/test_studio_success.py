@@ -10,12 +10,12 @@ import pytest
 import torch
 
 from grasp_studio.planner import learned
-from grasp_studio.studio.networks import NetworkRegistry
+from grasp_studio.studio.network_registry import NetworkRegistry
 from grasp_studio.studio.server import Studio, StudioConfig
 from grasp_studio.studio.success_view import BY_SUCCESS, FAN_COLOURINGS
-from grasp_studio.studio.testing import offline_client
 from grasp_studio.studio.view import ClientView
 from grasp_studio.success import SuccessInfo, SuccessNet, save_success_model
+from tests.studio_client import offline_client
 
 from .test_studio_app import make_checkpoint
 
