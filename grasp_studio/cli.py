@@ -11,6 +11,7 @@ from grasp_studio.errors import GraspStudioError
 
 def _commands() -> dict[str, Callable[..., Any]]:
     from grasp_studio.commands import (
+        clutter,
         finetune,
         learning,
         objects,
@@ -28,6 +29,7 @@ def _commands() -> dict[str, Callable[..., Any]]:
         "app": studio.app,
         "trials": simulation.trials,
         "sweep": sweep.sweep,
+        "clutter": clutter.clutter,
         "plan": planning.plan,
         "bench": planning.bench,
     }

@@ -82,6 +82,23 @@ def render_object_points(
     Returns:
         ``(points (N, 3) world, views)``.
     """
+    points, _, views = render_points(client, rig, table_z=table_z, body_ids=(object_id,))
+    return points, views
+
+
+def render_points(
+    client: BulletClient,
+    rig: CameraRig,
+    *,
+    table_z: float,
+    body_ids: tuple[int, ...] | None = None,
+) -> tuple[np.ndarray, np.ndarray, list[CameraView]]:
+    """Render every camera and back-project the pixels of ``body_ids`` (None: of every body).
+
+    Returns:
+        ``(points (N, 3) world, body id of each point (N,), views)``: the body ids are the
+        simulator's own segmentation, which only the ``true`` segmentation ablation reads.
+    """
     target = np.array([0.0, 0.0, table_z + rig.target_height])
     projection = client.computeProjectionMatrixFOV(
         rig.fov_deg, rig.width / rig.height, rig.near, rig.far
@@ -92,7 +109,7 @@ def render_object_points(
     rows = 1.0 - (np.arange(rig.height) + 0.5) / rig.height * 2.0
     ndc_x, ndc_y = np.meshgrid(columns, rows)
     elevation = np.radians(rig.elevation_deg)
-    all_points, views = [], []
+    all_points, all_ids, views = [], [], []
     for k in range(rig.n_views):
         azimuth = 2.0 * np.pi * k / rig.n_views
         eye = target + rig.distance * np.array(
@@ -110,7 +127,9 @@ def render_object_points(
             projection,
             renderer=client.ER_TINY_RENDERER,
         )
-        mask = np.asarray(segmentation).reshape(rig.height, rig.width) == object_id
+        labels = np.asarray(segmentation).reshape(rig.height, rig.width)
+        # Without link flags the mask holds body ids; -1 is the background.
+        mask = labels >= 0 if body_ids is None else np.isin(labels, body_ids)
         depth_buffer = np.asarray(depth, dtype=np.float64).reshape(rig.height, rig.width)[mask]
         ndc = np.column_stack(
             [ndc_x[mask], ndc_y[mask], 2.0 * depth_buffer - 1.0, np.ones(mask.sum())]
@@ -119,8 +138,11 @@ def render_object_points(
         homogeneous = ndc @ inverse.T
         points = homogeneous[:, :3] / homogeneous[:, 3:4]
         all_points.append(points)
+        all_ids.append(labels[mask])
         views.append(CameraView(eye=eye, target=target, n_points=len(points)))
-    return np.concatenate(all_points) if all_points else np.zeros((0, 3)), views
+    if not all_points:
+        return np.zeros((0, 3)), np.zeros(0, dtype=np.int64), views
+    return np.concatenate(all_points), np.concatenate(all_ids).astype(np.int64), views
 
 
 def degrade_points(

@@ -1,0 +1,526 @@
+"""Clearing a cluttered table, one grasp after another (VGN's clutter-removal protocol).
+
+A round: build the seeded scene (:mod:`~grasp_studio.simulation.clutter_scene`), then repeat:
+
+1. **Perceive** the whole table with the trials' cameras.
+2. **Decide** (timed: ``decision_ms``, the scene cloud to the chosen grasp): split the cloud
+   into segments (:mod:`grasp_studio.segmentation`; ``segmentation="true"`` reads the
+   simulator's ids instead, an ablation); per segment voxelize, predict and plan
+   (:func:`~grasp_studio.pipeline.run_pipeline`), then keep the plan's best grasp whose gripper
+   clears the rest of the scene (:mod:`~grasp_studio.planner.scene_clearance`).
+   Segments are planned highest first; of their grasps the one with the most clearance wins,
+   clearances beyond ``clearance_cap`` counting as equal (then the higher object wins), so
+   planning stops at the first grasp clear by the cap (``plan_all`` plans every segment).
+3. **Execute** it as a trial does (approach, close, lift, hold, shake); a held object is taken
+   out (its body removed, as if dropped off the table); objects pushed out of the workspace
+   are removed too.
+
+The round ends when the table is clear, when no segment gives a grasp, or after
+``max_failures`` failed attempts in a row. Each attempt names its failure mode as a trial does.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+
+from grasp_studio.pipeline import run_pipeline
+from grasp_studio.planner import plan_on_voxels
+from grasp_studio.planner.scene_clearance import (
+    SceneCheckConfig,
+    choose_clear_of_scene,
+    obstacle_points,
+)
+from grasp_studio.predict import NonFiniteOutputError
+from grasp_studio.segmentation import SegmentationConfig, segment_scene, segments_from_ids
+from grasp_studio.simulation.clutter_scene import (
+    ClutterScene,
+    SceneConfig,
+    build_scene,
+    remove_outside,
+)
+from grasp_studio.simulation.execute import World, execute
+from grasp_studio.simulation.perception import render_points
+from grasp_studio.simulation.trial_config import TrialConfig
+
+if TYPE_CHECKING:
+    from grasp_studio.grasp import Grasp
+    from grasp_studio.objects import GraspObject
+    from grasp_studio.predict import Predictor
+    from grasp_studio.simulation.scene import CollisionModel
+
+Segmenter = Literal["clusters", "true"]
+ROUND_ENDS: tuple[str, ...] = ("cleared", "no_grasp", "failures")
+
+
+@dataclass(frozen=True)
+class ClutterConfig:
+    """Everything that shapes a clearing round besides the objects, the network and the seed.
+
+    Attributes:
+        scene: How the scene is built.
+        trial: The trials' settings used for each grasp (cameras, planner, physics, shake).
+        segmentation: ``"clusters"`` (the cloud alone) or ``"true"`` (simulator ids).
+        segmenter: Table removal and clustering settings.
+        scene_check: The scene check of each object's grasps.
+        max_failures: Failed attempts in a row that end a round (VGN: 2).
+        clearance_cap: Clearance (m) beyond which more clearance does not make a grasp better.
+        plan_all: Plan every segment; False (default) plans them highest first and stops at
+            the first grasp clear by ``clearance_cap`` (no later one could rank higher).
+    """
+
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    trial: TrialConfig = field(default_factory=TrialConfig)
+    segmentation: Segmenter = "clusters"
+    segmenter: SegmentationConfig = field(default_factory=SegmentationConfig)
+    scene_check: SceneCheckConfig = field(default_factory=SceneCheckConfig)
+    max_failures: int = 2
+    clearance_cap: float = 0.02
+    plan_all: bool = False
+
+
+@dataclass
+class SegmentOption:
+    """One segment's outcome in one decision.
+
+    Attributes:
+        segment: Segment number; n_points: its points.
+        grasp: Its grasp that clears the scene, or None.
+        clearance: That grasp's clearance (m).
+        reason: Why it has no grasp (the planner's error or ``blocked_by_scene``), else "".
+        rejected: Paths the scene check rejected, by reason.
+        source: What the plan stood on (``learned``, ``fallback``, ``geometry``).
+        top_z: Highest point of the segment.
+        pipeline: The pipeline record (kept for the studio; dropped from logs).
+        choice: The scene check's record (kept for the studio).
+    """
+
+    segment: int
+    n_points: int
+    grasp: Grasp | None
+    clearance: float
+    reason: str
+    rejected: dict[str, int]
+    source: str
+    top_z: float
+    pipeline: Any = None
+    choice: Any = None
+
+    def rank(self, cap: float) -> tuple[float, float]:
+        """Sort key, best first (module docstring)."""
+        return (-min(self.clearance, cap), -self.top_z)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "segment": self.segment,
+            "n_points": self.n_points,
+            "grasp": None if self.grasp is None else self.grasp.to_dict(),
+            "clearance": None if not math.isfinite(self.clearance) else self.clearance,
+            "reason": self.reason,
+            "rejected": self.rejected,
+            "source": self.source,
+            "top_z": self.top_z,
+        }
+
+
+@dataclass
+class Decision:
+    """One perception → grasp decision of a round.
+
+    Attributes:
+        points: (N, 3) the scene cloud; labels: (N,) its segments (-1: table, noise).
+        options: Every segment's option; chosen: index of the chosen one (-1: none).
+        why: One line on why it was chosen.
+        timings: ``render_ms``, ``segment_ms``, ``plan_ms`` (all segments), ``decision_ms``.
+    """
+
+    points: np.ndarray
+    labels: np.ndarray
+    options: list[SegmentOption]
+    chosen: int
+    why: str
+    timings: dict[str, float]
+
+    @property
+    def grasp(self) -> Grasp | None:
+        return None if self.chosen < 0 else self.options[self.chosen].grasp
+
+
+@dataclass
+class Attempt:
+    """One executed grasp: its decision, the object it aimed at and how it ended."""
+
+    decision: Decision
+    target: str
+    success: bool
+    failure_mode: str | None
+    message: str
+
+    def to_json(self) -> dict[str, Any]:
+        d = self.decision
+        return {
+            "target": self.target,
+            "success": self.success,
+            "failure_mode": self.failure_mode,
+            "message": self.message,
+            "why": d.why,
+            "n_segments": len(d.options),
+            "chosen": d.chosen,
+            "options": [o.to_json() for o in d.options],
+            "timings": d.timings,
+        }
+
+
+@dataclass
+class RoundResult:
+    """A whole round: the scene, every attempt and how it ended.
+
+    Attributes:
+        seed: Scene seed; layout: its layout.
+        object_names: The objects placed (that stayed on the table once built).
+        n_objects: How many; n_removed: how many were grasped and taken out.
+        attempts: Every executed attempt, in order.
+        end: ``cleared``, ``no_grasp`` or ``failures`` (:data:`ROUND_ENDS`).
+        last_decision: The decision that ended a ``no_grasp`` round (else None).
+        n_pushed_off: Objects pushed out of the workspace during the round.
+        wall_s: Wall-clock seconds.
+        replay: The round's replay (None when not recorded).
+    """
+
+    seed: int
+    layout: str
+    object_names: list[str]
+    n_objects: int
+    n_removed: int
+    attempts: list[Attempt]
+    end: str
+    last_decision: Decision | None = None
+    n_pushed_off: int = 0
+    wall_s: float = 0.0
+    replay: Any = None
+
+    def to_json(self) -> dict[str, Any]:
+        """One line of the clutter log."""
+        return {
+            "seed": self.seed,
+            "layout": self.layout,
+            "object_names": self.object_names,
+            "n_objects": self.n_objects,
+            "n_removed": self.n_removed,
+            "n_pushed_off": self.n_pushed_off,
+            "end": self.end,
+            "attempts": [a.to_json() for a in self.attempts],
+            "no_grasp": None if self.last_decision is None else _no_grasp(self.last_decision),
+            "wall_s": self.wall_s,
+        }
+
+
+def _no_grasp(decision: Decision) -> dict[str, Any]:
+    return {"options": [o.to_json() for o in decision.options], "timings": decision.timings}
+
+
+class SceneWorld(World):
+    """A trial's world holding a whole scene: every object's pose is recorded."""
+
+    def __init__(self, config: TrialConfig) -> None:
+        super().__init__(config)
+        self.scene: ClutterScene | None = None
+        self.all_bodies: list[int] = []
+        self.scene_poses: list[np.ndarray] = []
+
+    def _record(self) -> None:
+        gripper = self.gripper
+        poses = np.full((len(self.all_bodies), 7), np.nan)
+        assert self.scene is not None
+        live = {o.body.body_id: o for o in self.scene.objects}
+        for k, body_id in enumerate(self.all_bodies):
+            if body_id in live:
+                poses[k] = live[body_id].body.mesh_pose(self.client)
+        self.scene_poses.append(poses)
+        self.recorder.record(
+            None if gripper is None else gripper.pose7(),
+            math.nan if gripper is None else gripper.opening(),
+            np.full(7, np.nan),
+        )
+
+
+def decide(
+    world: SceneWorld,
+    predictor: Predictor,
+    config: ClutterConfig,
+    seed: int,
+) -> tuple[Decision, np.ndarray]:
+    """Perceive the scene and choose its grasp; also returns the points' true body ids."""
+    trial = config.trial
+    tick = time.perf_counter()
+    points, ids, _ = render_points(world.client, trial.cameras, table_z=trial.table_z)
+    ids = np.where(ids == world.table, -1, ids)
+    render_ms = (time.perf_counter() - tick) * 1e3
+    start = time.perf_counter()
+    if config.segmentation == "true":
+        segmentation = segments_from_ids(
+            points, ids, table_z=trial.table_z, config=config.segmenter
+        )
+    else:
+        segmentation = segment_scene(points, table_z=trial.table_z, config=config.segmenter)
+    segment_ms = (time.perf_counter() - start) * 1e3
+    labels = segmentation.labels
+    options: list[SegmentOption] = []
+    for k in _segment_order(points, labels, segmentation.n_segments):
+        options.append(_plan_segment(points, labels, k, predictor, config, seed))
+        if not config.plan_all and options[-1].clearance >= config.clearance_cap:
+            break  # clear by the cap: no other segment can rank higher on clearance
+    graspable = [i for i, o in enumerate(options) if o.grasp is not None]
+    chosen = min(graspable, key=lambda i: options[i].rank(config.clearance_cap), default=-1)
+    decision_ms = (time.perf_counter() - start) * 1e3
+    why = _why(options, chosen)
+    timings = {
+        "render_ms": render_ms,
+        "segment_ms": segment_ms,
+        "plan_ms": decision_ms - segment_ms,
+        "decision_ms": decision_ms,
+    }
+    return Decision(points, labels, options, chosen, why, timings), ids
+
+
+def _segment_order(points: np.ndarray, labels: np.ndarray, n: int) -> list[int]:
+    """Segments by their highest point, highest first: on a pile the top objects are free."""
+    tops = [float(points[labels == k, 2].max()) for k in range(n)]
+    return sorted(range(n), key=lambda k: -tops[k])
+
+
+def _plan_segment(
+    points: np.ndarray,
+    labels: np.ndarray,
+    segment: int,
+    predictor: Predictor,
+    config: ClutterConfig,
+    seed: int,
+) -> SegmentOption:
+    trial = config.trial
+    inside = labels == segment
+    target = points[inside]
+    top_z = float(target[:, 2].max())
+    n_points = int(inside.sum())
+    try:
+        pipeline = run_pipeline(
+            target,
+            predictor,
+            table_z=trial.table_z,
+            threshold=trial.threshold,
+            best_guess_fraction=trial.best_guess_fraction,
+            denoise=trial.denoise,
+            planner=trial.planner,
+            gripper=trial.gripper,
+            seed=seed,
+        )
+    except NonFiniteOutputError as error:
+        return SegmentOption(
+            segment=segment,
+            n_points=n_points,
+            top_z=top_z,
+            grasp=None,
+            clearance=-math.inf,
+            reason=str(error),
+            rejected={},
+            source="learned",
+        )
+    if pipeline.plan is None:
+        reason = "no_graspable_part" if pipeline.error is None else pipeline.error.reason
+        return SegmentOption(
+            segment=segment,
+            n_points=n_points,
+            top_z=top_z,
+            grasp=None,
+            clearance=-math.inf,
+            reason=reason,
+            rejected={},
+            source=pipeline.graspable_source,
+            pipeline=pipeline,
+        )
+    # Everything not in this segment and not the table is an obstacle (noise included).
+    others = points[
+        (labels != segment) & (points[:, 2] > trial.table_z + config.segmenter.table_margin)
+    ]
+    obstacles = obstacle_points(others, config.scene_check.cell)
+    choice = choose_clear_of_scene(pipeline.plan, obstacles, config=config.scene_check)
+    planner = trial.planner
+    if (
+        choice.grasp is None
+        and planner.method == "improved"
+        and planner.check_block < planner.n_paths
+    ):
+        # The improved planner checks paths in blocks and stops at the first that passes; all
+        # of those were blocked by the scene: check every path of this object once more.
+        wider = replace(planner, check_block=planner.n_paths)
+        replanned = plan_on_voxels(
+            pipeline.points,
+            pipeline.grid,
+            pipeline.graspable_voxels,
+            table_z=trial.table_z,
+            gripper=trial.gripper,
+            config=wider,
+            seed=seed,
+        )
+        if replanned.attempt.plan is not None:
+            again = choose_clear_of_scene(
+                replanned.attempt.plan, obstacles, config=config.scene_check
+            )
+            again.rejected = choice.rejected + again.rejected
+            choice = again
+    return SegmentOption(
+        segment=segment,
+        n_points=n_points,
+        top_z=top_z,
+        grasp=choice.grasp,
+        clearance=choice.clearance if choice.grasp is not None else -math.inf,
+        reason="" if choice.grasp is not None else "blocked_by_scene",
+        rejected=choice.rejected_counts(),
+        source=pipeline.graspable_source,
+        pipeline=pipeline,
+        choice=choice,
+    )
+
+
+def _why(options: list[SegmentOption], chosen: int) -> str:
+    if chosen < 0:
+        reasons = ", ".join(f"segment {o.segment}: {o.reason}" for o in options)
+        return f"no segment gives a grasp ({reasons or 'nothing seen on the table'})"
+    o = options[chosen]
+    rejected = sum(o.rejected.values())
+    detail = ", ".join(f"{k} {v}" for k, v in o.rejected.items())
+    clearance = "nothing near" if not math.isfinite(o.clearance) else f"{o.clearance * 100:.1f} cm"
+    return (
+        f"segment {o.segment} of {len(options)} ({o.n_points} points, {o.source} part): "
+        f"clearance to the rest of the scene {clearance}; {rejected} path(s) rejected first"
+        + (f" ({detail})" if detail else "")
+    )
+
+
+def _target_of(ids: np.ndarray, labels: np.ndarray, segment: int) -> int:
+    """The body most of the segment's points belong to (for judging only)."""
+    segment_ids = ids[labels == segment]
+    segment_ids = segment_ids[segment_ids >= 0]
+    if len(segment_ids) == 0:
+        return -1
+    values, counts = np.unique(segment_ids, return_counts=True)
+    return int(values[np.argmax(counts)])
+
+
+def run_round(
+    objects: list[GraspObject],
+    predictor: Predictor,
+    *,
+    seed: int,
+    config: ClutterConfig = ClutterConfig(),
+    collision_cache: dict[str, CollisionModel] | None = None,
+    keep_decisions: bool = False,
+) -> RoundResult:
+    """Build scene ``seed`` of ``objects`` and clear it (module docstring).
+
+    Args:
+        objects: The object source (each needs a mesh).
+        predictor: The network.
+        seed: Seeds the scene, the planner and the shakes.
+        config: Round settings.
+        collision_cache: Memo of collision models across rounds.
+        keep_decisions: Keep each decision's points and pipelines (the studio); else only
+            their digests survive in the result.
+    """
+    from grasp_studio.simulation.clutter_replay import scene_replay
+
+    tick = time.perf_counter()
+    trial = config.trial
+    world = SceneWorld(trial)
+    shake_rng = np.random.default_rng(np.random.SeedSequence([seed, 32]))
+    try:
+        scene = build_scene(
+            world.client,
+            objects,
+            seed=seed,
+            config=config.scene,
+            physics=trial.physics,
+            table_z=trial.table_z,
+            collision_cache=collision_cache,
+        )
+        world.scene = scene
+        world.all_bodies = scene.body_ids()
+        placed = list(scene.objects)
+        names = {o.body.body_id: o.obj.name for o in placed}
+        attempts: list[Attempt] = []
+        failures, removed, pushed_off = 0, 0, 0
+        end, last = "cleared", None
+        world.recorder.phase("scene")
+        world.step(1)
+        while scene.objects:
+            decision, ids = decide(world, predictor, config, seed + len(attempts))
+            if decision.grasp is None:
+                end, last = "no_grasp", _light(decision, keep_decisions)
+                break
+            target_id = _target_of(ids, decision.labels, decision.options[decision.chosen].segment)
+            target = next((o for o in scene.objects if o.body.body_id == target_id), None)
+            world.body = (target or scene.objects[0]).body
+            world.recorder.phase(f"attempt {len(attempts) + 1}")
+            failure, message = execute(world, decision.grasp, trial, shake_rng)
+            if target is None:
+                failure, message = "empty_grasp", "the chosen segment is no object"
+            if world.gripper is not None:
+                world.client.removeBody(world.gripper.body_id)
+                world.gripper = None
+            if failure is None and target is not None:
+                world.client.removeBody(target.body.body_id)
+                scene.objects.remove(target)
+                removed += 1
+            world.recorder.phase("settle")
+            world.step(world.seconds(0.3))
+            pushed_off += len(remove_outside(world.client, scene, trial.table_z))
+            attempts.append(
+                Attempt(
+                    decision=_light(decision, keep_decisions),
+                    target=names.get(target_id, "none"),
+                    success=failure is None,
+                    failure_mode=failure,
+                    message=message,
+                )
+            )
+            failures = 0 if failure is None else failures + 1
+            if failures >= config.max_failures:
+                end = "failures"
+                break
+        replay = scene_replay(world, placed, attempts) if trial.record_replay else None
+    finally:
+        world.close()
+    return RoundResult(
+        seed=seed,
+        layout=config.scene.layout,
+        object_names=[o.obj.name for o in placed],
+        n_objects=len(placed),
+        n_removed=removed,
+        attempts=attempts,
+        end=end,
+        last_decision=last,
+        n_pushed_off=pushed_off,
+        wall_s=time.perf_counter() - tick,
+        replay=replay,
+    )
+
+
+def _light(decision: Decision, keep: bool) -> Decision:
+    """The decision without its heavy parts (points, pipelines) unless they are to be kept."""
+    if keep:
+        return decision
+    options = [
+        SegmentOption(**{**o.__dict__, "pipeline": None, "choice": None}) for o in decision.options
+    ]
+    return Decision(
+        np.zeros((0, 3)),
+        np.zeros(0, np.int64),
+        options,
+        decision.chosen,
+        decision.why,
+        decision.timings,
+    )
