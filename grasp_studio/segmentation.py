@@ -22,7 +22,11 @@ from scipy import ndimage
 
 from grasp_studio.errors import GraspStudioError
 
-ClusterMethod = Literal["voxels", "dbscan"]
+ClusterMethod = Literal["convex", "voxels", "dbscan"]
+# The 13 forward neighbours of a cell in its 26-neighbourhood (each pair of cells once).
+_FORWARD = np.array(
+    [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) > (0, 0, 0)]
+)
 
 
 @dataclass(frozen=True)
@@ -30,25 +34,34 @@ class SegmentationConfig:
     """Settings of :func:`segment_scene`.
 
     Attributes:
-        method: ``"voxels"`` (connected cells of a voxel grid) or ``"dbscan"``.
+        method: ``"convex"`` (touching cells joined unless they meet in a concave crease),
+            ``"voxels"`` (touching cells joined) or ``"dbscan"``.
         voxel: Cell edge (m) of the voxel clustering: points further apart than about one cell
             (and no chain of points between them) fall in different segments.
         dbscan_eps: DBSCAN's neighbourhood radius (m).
+        crease_deg: ``"convex"``: neighbouring cells whose normals differ by less than this
+            are joined whatever the shape (a smooth surface, a noisy normal).
+        concave_tolerance: ``"convex"``: how concave (the cosine-like measure
+            ``(n_a - n_b)·(x_a - x_b) / |x_a - x_b|``) a joint may be and still join.
         min_points: Fewest points a segment keeps; smaller ones are noise.
         table_margin: Points lower than this above the table plane are the table (m).
         workspace: Side of the square around the table centre kept (m); None keeps all.
     """
 
-    method: ClusterMethod = "voxels"
+    method: ClusterMethod = "convex"
     voxel: float = 0.004
+    crease_deg: float = 25.0
+    concave_tolerance: float = 0.15
     dbscan_eps: float = 0.006
     min_points: int = 30
     table_margin: float = 0.003
     workspace: float | None = 0.30
 
     def __post_init__(self) -> None:
-        if self.method not in ("voxels", "dbscan"):
-            raise GraspStudioError(f"clustering must be voxels or dbscan, got {self.method!r}")
+        if self.method not in ("convex", "voxels", "dbscan"):
+            raise GraspStudioError(
+                f"clustering must be convex, voxels or dbscan, got {self.method!r}"
+            )
         if not (self.voxel > 0 and self.dbscan_eps > 0 and self.min_points >= 1):
             raise GraspStudioError("voxel and dbscan_eps must be positive, min_points ≥ 1")
 
@@ -103,10 +116,18 @@ def _relabel_by_size(raw: np.ndarray, min_points: int) -> tuple[np.ndarray, int]
     return labels, int(kept.sum())
 
 
-def cluster_points(points: np.ndarray, config: SegmentationConfig) -> np.ndarray:
-    """(N,) raw cluster id of every point (ids arbitrary, no size filter)."""
+def cluster_points(
+    points: np.ndarray, config: SegmentationConfig, viewpoints: np.ndarray | None = None
+) -> np.ndarray:
+    """(N,) raw cluster id of every point (ids arbitrary, no size filter).
+
+    ``viewpoints`` (N, 3): where the camera that saw each point stood; ``"convex"`` needs
+    them to orient the normals (without them it clusters as ``"voxels"``).
+    """
     if len(points) == 0:
         return np.zeros(0, dtype=np.int64)
+    if config.method == "convex" and viewpoints is not None:
+        return _convex_clusters(points, viewpoints, config)
     if config.method == "dbscan":
         from sklearn.cluster import DBSCAN
 
@@ -121,20 +142,36 @@ def cluster_points(points: np.ndarray, config: SegmentationConfig) -> np.ndarray
 
 
 def segment_scene(
-    points: np.ndarray, *, table_z: float, config: SegmentationConfig = SegmentationConfig()
+    points: np.ndarray,
+    *,
+    table_z: float,
+    config: SegmentationConfig = SegmentationConfig(),
+    viewpoints: np.ndarray | None = None,
 ) -> Segmentation:
     """Split a scene cloud into objects (module docstring).
+
+    Args:
+        points: (N, 3) the scene cloud, world metres.
+        table_z: Height of the table plane.
+        config: Settings.
+        viewpoints: (N, 3) the camera position each point was seen from (``"convex"``).
 
     Raises:
         GraspStudioError: points that are not an (N, 3) array of finite numbers.
     """
     points = _checked(points)
+    if viewpoints is not None:
+        viewpoints = np.asarray(viewpoints, dtype=np.float64).reshape(-1, 3)
+        if len(viewpoints) != len(points):
+            raise GraspStudioError(f"{len(viewpoints)} viewpoints for {len(points)} points")
     tick = time.perf_counter()
     keep = above_table(points, table_z=table_z, config=config)
     table_ms = (time.perf_counter() - tick) * 1e3
     tick = time.perf_counter()
     raw = np.full(len(points), -1, dtype=np.int64)
-    raw[keep] = cluster_points(points[keep], config)
+    raw[keep] = cluster_points(
+        points[keep], config, None if viewpoints is None else viewpoints[keep]
+    )
     labels, n = _relabel_by_size(raw, config.min_points)
     cluster_ms = (time.perf_counter() - tick) * 1e3
     return Segmentation(labels, n, {"table_ms": table_ms, "cluster_ms": cluster_ms})
@@ -168,3 +205,75 @@ def _checked(points: np.ndarray) -> np.ndarray:
     if array.ndim != 2 or array.shape[1] != 3 or not np.isfinite(array).all():
         raise GraspStudioError("a scene cloud must be an (N, 3) array of finite numbers")
     return array
+
+
+def _convex_clusters(
+    points: np.ndarray, viewpoints: np.ndarray, config: SegmentationConfig
+) -> np.ndarray:
+    """Cells of the voxel grid joined to a touching cell unless the two meet in a crease.
+
+    Each occupied cell gets the mean of its points and a normal: the least-variance direction
+    of the points in its 3×3×3 block of cells, turned towards the cameras that saw them. Two
+    touching cells join when their normals are within ``crease_deg`` or their joint is convex
+    (``(n_a - n_b)·(x_a - x_b) ≥ -concave_tolerance · |x_a - x_b|``): one object's faces meet
+    in convex edges, two objects that touch meet in a concave crease.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    cells = np.floor((points - points.min(axis=0)) / config.voxel).astype(np.int64) + 1
+    shape = tuple(int(v) for v in cells.max(axis=0) + 2)
+    flat = np.ravel_multi_index(cells.T, shape)
+    occupied, cell_of = np.unique(flat, return_inverse=True)
+    n = len(occupied)
+    centred = points - points.mean(axis=0)
+    # Moments per cell (count, sums, second moments), summed over each cell's 3×3×3 block.
+    outer = np.einsum("ni,nj->nij", centred, centred).reshape(-1, 9)
+    channels = np.column_stack([np.ones(len(points)), centred, outer])
+    per_cell = np.stack(
+        [np.bincount(cell_of, weights=channels[:, c], minlength=n) for c in range(13)], axis=1
+    )
+    lookup = np.full(int(np.prod(shape)), -1, dtype=np.int64)
+    lookup[occupied] = np.arange(n)
+    index = np.column_stack(np.unravel_index(occupied, shape))
+    moments = per_cell.copy()
+    sources, targets = [], []
+    for offset in _FORWARD:
+        other = lookup[np.ravel_multi_index((index + offset).T, shape)]
+        has = other >= 0
+        sources.append(np.flatnonzero(has))
+        targets.append(other[has])
+    a, b = np.concatenate(sources), np.concatenate(targets)
+    # Each cell's 3×3×3 block: itself and its occupied neighbours, both ways along each pair.
+    ends = np.concatenate([a, b])
+    starts = np.concatenate([b, a])
+    moments += np.stack(
+        [np.bincount(ends, weights=per_cell[starts, c], minlength=n) for c in range(13)], axis=1
+    )
+    count = moments[:, 0:1]
+    mean = moments[:, 1:4] / count
+    covariance = moments[:, 4:13].reshape(-1, 3, 3) / count[:, :, None]
+    covariance -= np.einsum("ni,nj->nij", mean, mean)
+    _, vectors = np.linalg.eigh(covariance)
+    normals = vectors[:, :, 0]
+    cell_mean = per_cell[:, 1:4] / per_cell[:, 0:1]
+    view = (
+        np.stack(
+            [
+                np.bincount(cell_of, weights=viewpoints[:, d] - points.mean(axis=0)[d], minlength=n)
+                for d in range(3)
+            ],
+            axis=1,
+        )
+        / per_cell[:, 0:1]
+    )
+    flip = np.einsum("ij,ij->i", normals, view - cell_mean) < 0
+    normals[flip] *= -1.0
+    smooth = np.einsum("ij,ij->i", normals[a], normals[b]) >= np.cos(np.radians(config.crease_deg))
+    step = cell_mean[a] - cell_mean[b]
+    length = np.maximum(np.linalg.norm(step, axis=1), 1e-9)
+    convexity = np.einsum("ij,ij->i", normals[a] - normals[b], step) / length
+    joined = smooth | (convexity >= -config.concave_tolerance)
+    graph = coo_matrix((np.ones(int(joined.sum())), (a[joined], b[joined])), shape=(n, n))
+    _, component = connected_components(graph, directed=False)
+    return component[cell_of].astype(np.int64)

@@ -36,7 +36,8 @@ class ClutterOptions:
         planner: paper or improved.
         segmentation: clusters (table removal and clustering of the cloud) or true (the
             simulator's segmentation, an ablation).
-        clustering: voxels (connected cells of a 4 mm grid) or dbscan.
+        clustering: convex (touching cells of a 4 mm grid joined unless they meet in a
+            concave crease), voxels (touching cells joined) or dbscan.
         denoise: Clean each segment's points before voxelizing, as trials do.
         shake: Shake each lifted object, as trials do (VGN does not).
         plan_all: Plan every segment before choosing (default: highest first, stopping at
@@ -64,7 +65,7 @@ class ClutterOptions:
     seed: int = 0
     planner: Literal["paper", "improved"] = "improved"
     segmentation: Literal["clusters", "true"] = "clusters"
-    clustering: Literal["voxels", "dbscan"] = "voxels"
+    clustering: Literal["convex", "voxels", "dbscan"] = "convex"
     denoise: bool = False
     shake: bool = True
     plan_all: bool = False
@@ -88,9 +89,11 @@ class ClutterOptions:
             raise GraspStudioError("--replays needs --out")
 
     def settings(self, checkpoint_sha256: str) -> dict[str, Any]:
-        """What shapes the results (a resumed run must match them)."""
+        """What shapes the results (a resumed run must match them). The scene count does not:
+        rounds are independent, so a resumed run may add scenes."""
         shaping = dataclasses.asdict(self)
-        for key in ("workers", "backend", "ray_address", "out", "replays", "resume", "json_output"):
+        dropped = ("scenes", "workers", "backend", "ray_address", "out", "replays", "resume")
+        for key in (*dropped, "json_output"):
             shaping.pop(key)
         shaping["checkpoint"] = str(shaping["checkpoint"])
         return {"command": "clutter", **shaping, "checkpoint_sha256": checkpoint_sha256}

@@ -58,6 +58,7 @@ class ClutterSummary:
         removed = sum(int(r["n_removed"]) for r in self.records)
         modes = Counter(a["failure_mode"] for a in attempts if a["failure_mode"])
         decisions = [float(a["timings"]["decision_ms"]) for a in attempts]
+        cpu = [float(a["timings"]["decision_cpu_ms"]) for a in attempts]
         renders = [float(a["timings"]["render_ms"]) for a in attempts]
         ends = Counter(str(r["end"]) for r in self.records)
         return {
@@ -73,6 +74,7 @@ class ClutterSummary:
             "failure_modes": {m: modes.get(m, 0) for m in FAILURE_MODES},
             "round_ends": {e: ends.get(e, 0) for e in ("cleared", "no_grasp", "failures")},
             "median_decision_ms": statistics.median(decisions) if decisions else None,
+            "median_decision_cpu_ms": statistics.median(cpu) if cpu else None,
             "median_render_ms": statistics.median(renders) if renders else None,
             "interrupted": self.interrupted,
             "wall_s": self.wall_s,

@@ -135,7 +135,9 @@ class Decision:
         points: (N, 3) the scene cloud; labels: (N,) its segments (-1: table, noise).
         options: Every segment's option; chosen: index of the chosen one (-1: none).
         why: One line on why it was chosen.
-        timings: ``render_ms``, ``segment_ms``, ``plan_ms`` (all segments), ``decision_ms``.
+        timings: ``render_ms``, ``segment_ms``, ``plan_ms`` (all segments planned),
+            ``decision_ms`` (segment and plan, wall clock) and ``decision_cpu_ms`` (the same in
+            this process's CPU time: a shared machine's wall clock also counts waiting).
     """
 
     points: np.ndarray
@@ -257,16 +259,20 @@ def decide(
     """Perceive the scene and choose its grasp; also returns the points' true body ids."""
     trial = config.trial
     tick = time.perf_counter()
-    points, ids, _ = render_points(world.client, trial.cameras, table_z=trial.table_z)
+    points, ids, views = render_points(world.client, trial.cameras, table_z=trial.table_z)
     ids = np.where(ids == world.table, -1, ids)
+    # Where each point was seen from: the convex clustering turns its normals to the cameras.
+    viewpoints = np.repeat([v.eye for v in views], [v.n_points for v in views], axis=0)
     render_ms = (time.perf_counter() - tick) * 1e3
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     if config.segmentation == "true":
         segmentation = segments_from_ids(
             points, ids, table_z=trial.table_z, config=config.segmenter
         )
     else:
-        segmentation = segment_scene(points, table_z=trial.table_z, config=config.segmenter)
+        segmentation = segment_scene(
+            points, table_z=trial.table_z, config=config.segmenter, viewpoints=viewpoints
+        )
     segment_ms = (time.perf_counter() - start) * 1e3
     labels = segmentation.labels
     options: list[SegmentOption] = []
@@ -277,12 +283,14 @@ def decide(
     graspable = [i for i, o in enumerate(options) if o.grasp is not None]
     chosen = min(graspable, key=lambda i: options[i].rank(config.clearance_cap), default=-1)
     decision_ms = (time.perf_counter() - start) * 1e3
+    decision_cpu_ms = (time.process_time() - cpu_start) * 1e3
     why = _why(options, chosen)
     timings = {
         "render_ms": render_ms,
         "segment_ms": segment_ms,
         "plan_ms": decision_ms - segment_ms,
         "decision_ms": decision_ms,
+        "decision_cpu_ms": decision_cpu_ms,
     }
     return Decision(points, labels, options, chosen, why, timings), ids
 
