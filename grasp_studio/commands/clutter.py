@@ -101,22 +101,18 @@ class ClutterOptions:
 
 def clutter_config(options: ClutterOptions, *, record_replay: bool) -> ClutterConfig:
     """The round settings the options stand for."""
-    from grasp_studio.denoise import DenoiseConfig
-    from grasp_studio.planner import PlannerConfig
     from grasp_studio.segmentation import SegmentationConfig
-    from grasp_studio.simulation.clutter_round import ClutterConfig
+    from grasp_studio.simulation.clutter_round import ClutterConfig, clutter_trial_config
     from grasp_studio.simulation.clutter_scene import SceneConfig
-    from grasp_studio.simulation.trial_config import TrialConfig
 
-    trial = TrialConfig(
-        planner=PlannerConfig(method=options.planner, max_dropped=8),
-        denoise=DenoiseConfig() if options.denoise else None,
-        shake=options.shake,
-        record_replay=record_replay,
-    )
     return ClutterConfig(
         scene=SceneConfig(layout=options.layout, n_objects=options.objects_per_scene),
-        trial=trial,
+        trial=clutter_trial_config(
+            options.planner,
+            denoise=options.denoise,
+            shake=options.shake,
+            record_replay=record_replay,
+        ),
         segmentation=options.segmentation,
         segmenter=SegmentationConfig(method=options.clustering),
         plan_all=options.plan_all,

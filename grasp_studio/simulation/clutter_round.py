@@ -28,8 +28,9 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from grasp_studio.denoise import DenoiseConfig
 from grasp_studio.pipeline import run_pipeline
-from grasp_studio.planner import plan_on_voxels
+from grasp_studio.planner import Method, PlannerConfig, plan_on_voxels
 from grasp_studio.planner.scene_clearance import (
     SceneCheckConfig,
     choose_clear_of_scene,
@@ -57,13 +58,33 @@ Segmenter = Literal["clusters", "true"]
 ROUND_ENDS: tuple[str, ...] = ("cleared", "no_grasp", "failures")
 
 
+def clutter_trial_config(
+    method: Method = "improved",
+    *,
+    denoise: bool = False,
+    shake: bool = True,
+    record_replay: bool = True,
+    table_z: float = 0.0,
+) -> TrialConfig:
+    """The trials' settings as a round uses them: segments are planned without cleaning (the
+    table is already cut away) and the planner drops at most 8 paths before its fallback."""
+    return TrialConfig(
+        planner=PlannerConfig(method=method, max_dropped=8),
+        denoise=DenoiseConfig() if denoise else None,
+        shake=shake,
+        record_replay=record_replay,
+        table_z=table_z,
+    )
+
+
 @dataclass(frozen=True)
 class ClutterConfig:
     """Everything that shapes a clearing round besides the objects, the network and the seed.
 
     Attributes:
         scene: How the scene is built.
-        trial: The trials' settings used for each grasp (cameras, planner, physics, shake).
+        trial: The trials' settings used for each grasp (cameras, planner, physics, shake);
+            default :func:`clutter_trial_config`.
         segmentation: ``"clusters"`` (the cloud alone) or ``"true"`` (simulator ids).
         segmenter: Table removal and clustering settings.
         scene_check: The scene check of each object's grasps.
@@ -74,7 +95,7 @@ class ClutterConfig:
     """
 
     scene: SceneConfig = field(default_factory=SceneConfig)
-    trial: TrialConfig = field(default_factory=TrialConfig)
+    trial: TrialConfig = field(default_factory=clutter_trial_config)
     segmentation: Segmenter = "clusters"
     segmenter: SegmentationConfig = field(default_factory=SegmentationConfig)
     scene_check: SceneCheckConfig = field(default_factory=SceneCheckConfig)
@@ -191,6 +212,8 @@ class RoundResult:
         n_pushed_off: Objects pushed out of the workspace during the round.
         wall_s: Wall-clock seconds.
         replay: The round's replay (None when not recorded).
+        objects: The objects as placed (scaled), in the replay's order; only with
+            ``keep_decisions`` (the studio draws them).
     """
 
     seed: int
@@ -204,6 +227,7 @@ class RoundResult:
     n_pushed_off: int = 0
     wall_s: float = 0.0
     replay: Any = None
+    objects: list[Any] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         """One line of the clutter log."""
@@ -514,6 +538,7 @@ def run_round(
         n_pushed_off=pushed_off,
         wall_s=time.perf_counter() - tick,
         replay=replay,
+        objects=[o.obj for o in placed] if keep_decisions else [],
     )
 
 
@@ -532,3 +557,45 @@ def _light(decision: Decision, keep: bool) -> Decision:
         decision.why,
         decision.timings,
     )
+
+
+@dataclass
+class ScenePreview:
+    """A built scene and its first decision, for the studio.
+
+    Attributes:
+        objects: The objects as placed (scaled); poses: (K, 7) their resting-frame poses.
+        decision: The first decision, with its points and every segment's pipeline.
+        n_dropped: Objects that left the workspace while the scene was built.
+    """
+
+    objects: list[GraspObject]
+    poses: np.ndarray
+    decision: Decision
+    n_dropped: int
+
+
+def preview_scene(
+    objects: list[GraspObject],
+    predictor: Predictor,
+    *,
+    seed: int,
+    config: ClutterConfig = ClutterConfig(),
+) -> ScenePreview:
+    """Build scene ``seed`` and make its first decision, executing nothing."""
+    world = SceneWorld(config.trial)
+    try:
+        scene = build_scene(
+            world.client,
+            objects,
+            seed=seed,
+            config=config.scene,
+            physics=config.trial.physics,
+            table_z=config.trial.table_z,
+        )
+        world.scene = scene
+        decision, _ = decide(world, predictor, config, seed)
+        poses = scene.poses(world.client)
+    finally:
+        world.close()
+    return ScenePreview([o.obj for o in scene.objects], poses, decision, scene.n_dropped)
