@@ -51,6 +51,7 @@ class SceneConfig:
         drop_height: Pile: height (m) above the table of the dropped object's centre.
         settle_s: Simulated seconds an object is left to fall and settle (pile, per object).
         final_settle_s: Simulated seconds the scene settles at the end (pile: box removed).
+        max_settle_s: Then at most this many more, until every object is at rest.
         packed_attempts: Packed: random spots tried per object.
         packed_gap: Packed: the least distance (m) between two placed objects.
         packed_half_side: Packed: half side (m) of the square the objects' centres are drawn in.
@@ -65,6 +66,7 @@ class SceneConfig:
     drop_height: float = 0.20
     settle_s: float = 0.6
     final_settle_s: float = 1.0
+    max_settle_s: float = 4.0
     packed_attempts: int = 12
     packed_gap: float = 0.004
     packed_half_side: float = 0.09
@@ -264,8 +266,30 @@ def build_scene(
     for wall in walls:
         client.removeBody(wall)
     _step(client, config.final_settle_s, physics.time_step)
+    settle(client, scene.body_ids(), config.max_settle_s, physics.time_step)
     remove_outside(client, scene, table_z)
     return scene
+
+
+def settle(
+    client: BulletClient,
+    bodies: list[int],
+    max_s: float,
+    time_step: float,
+    *,
+    speed: float = 0.005,
+    spin: float = 0.05,
+) -> bool:
+    """Step until every body moves slower than ``speed`` (m/s) and ``spin`` (rad/s), at most
+    ``max_s`` simulated seconds; returns whether they came to rest."""
+    chunk = max(1, round(0.05 / time_step))
+    for _ in range(max(1, round(max_s / (chunk * time_step)))):
+        velocities = [client.getBaseVelocity(b) for b in bodies]
+        if all(np.linalg.norm(v) < speed and np.linalg.norm(w) < spin for v, w in velocities):
+            return True
+        for _ in range(chunk):
+            client.stepSimulation()
+    return False
 
 
 def remove_outside(client: BulletClient, scene: ClutterScene, table_z: float) -> list[SceneObject]:

@@ -19,6 +19,7 @@ base frame is that mesh frame shifted to the solid's centre of mass, so
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import hashlib
 import os
 import sys
@@ -61,6 +62,8 @@ def quiet_stdout() -> Iterator[None]:
             os.dup2(devnull, 1)
             yield
         finally:
+            # C's stdout buffer (full when stdout is a pipe) would print the text later.
+            ctypes.CDLL(None).fflush(None)
             os.dup2(saved, 1)
             os.close(saved)
             os.close(devnull)

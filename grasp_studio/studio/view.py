@@ -37,6 +37,7 @@ from grasp_studio.studio.panels import bind_commands, bind_panels, build_panels
 from grasp_studio.studio.plan_view import PlanView
 from grasp_studio.studio.playback import Playback
 from grasp_studio.studio.runner import LatestOnlyRunner
+from grasp_studio.studio.scene_tab import ScenePanel
 from grasp_studio.studio.session import PipelineRequest
 from grasp_studio.studio.teach import Teacher
 
@@ -72,6 +73,7 @@ class ClientView:
         bind_commands(self)
         self.teacher = Teacher(self)
         self.folder = FolderPanel(self)
+        self.scene_panel = ScenePanel(self)
         self.painter.bind_scene_events()
 
     # --- life cycle ----------------------------------------------------------------------
