@@ -61,6 +61,12 @@ COMMANDS: dict[str, Command] = {
         "sweep",
         "Robustness sweep (the paper's Fig. 9): success rate vs point density and vs noise.",
     ),
+    "clutter": Command(
+        "clutter",
+        "clutter",
+        "Clear cluttered tables: build a pile or packed scene, perceive it, grasp one object "
+        "after another until the table is clear, no grasp is found, or 2 grasps in a row failed.",
+    ),
     "plan": Command(
         "planning",
         "plan",

@@ -3,7 +3,6 @@ simulator, and the success model learned from them."""
 
 from __future__ import annotations
 
-import csv
 import json
 import sys
 from dataclasses import asdict, dataclass, field
@@ -21,7 +20,6 @@ if TYPE_CHECKING:
     from grasp_studio.objects import GraspObject
     from grasp_studio.simulation import SceneOutcomes, SceneTask
 
-MASSES_FILE = "masses.csv"
 # ``generated-train:K``: K generated objects of every generator category, from seed
 # GENERATED_TRAIN_SEED on, none of them among the ``generated:K`` objects trials report on.
 GENERATED_TRAIN = "generated-train"
@@ -95,17 +93,6 @@ def grasps(
         train(command)
 
 
-def _masses(folder: Path) -> dict[str, float]:
-    path = folder / MASSES_FILE
-    if not path.is_file():
-        return {}
-    try:
-        with path.open(encoding="utf-8") as handle:
-            return {row["name"]: float(row["mass_kg"]) for row in csv.DictReader(handle)}
-    except (KeyError, ValueError) as error:
-        raise GraspStudioError(f"{path}: not a name,mass_kg table ({error})") from None
-
-
 def _generated_train(spec: str) -> list[GraspObject]:
     from grasp_studio.objects import GENERATED_CATEGORIES, generate_object
 
@@ -128,6 +115,7 @@ def load_sources(
         GraspStudioError: a source with nothing usable.
     """
     from grasp_studio.commands.batch import ObjectSource
+    from grasp_studio.simulation import read_masses
 
     if not specs:
         raise GraspStudioError("--objects: name at least one object source")
@@ -139,7 +127,7 @@ def load_sources(
         else:
             loaded = ObjectSource(objects=spec, split=split if dataset else None).load(checkpoint)
         folder = Path(spec) if Path(spec).is_dir() else Path(spec).parent
-        masses = _masses(folder) if not spec.startswith("generated") else {}
+        masses = read_masses(folder) if not spec.startswith("generated") else {}
         groups.append([(obj, masses.get(obj.name), spec) for obj in loaded])
     objects, masses_out, sources = [], [], []
     for rank in range(max(len(g) for g in groups)):

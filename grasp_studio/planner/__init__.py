@@ -68,6 +68,13 @@ from grasp_studio.planner.reasons import (
     PlanningError,
 )
 from grasp_studio.planner.record import GraspPlan
+from grasp_studio.planner.scene_clearance import (
+    SceneCheckConfig,
+    SceneChoice,
+    choose_clear_of_scene,
+    obstacle_points,
+    scene_reason,
+)
 from grasp_studio.planner.scoring import path_angles, path_scores
 from grasp_studio.planner.table import lowest_gripper_offset, table_depth_limits
 
@@ -99,8 +106,11 @@ __all__ = [
     "PlanAttempt",
     "PlannerConfig",
     "PlanningError",
+    "SceneCheckConfig",
+    "SceneChoice",
     "SourcedAttempt",
     "all_paths_checked",
+    "choose_clear_of_scene",
     "clearance_reason",
     "closing_directions",
     "cluster_count",
@@ -110,6 +120,7 @@ __all__ = [
     "geometric_graspable_voxels",
     "local_axes",
     "lowest_gripper_offset",
+    "obstacle_points",
     "part_extent",
     "path_angles",
     "path_scores",
@@ -118,6 +129,7 @@ __all__ = [
     "plan_on_labels",
     "plan_on_voxels",
     "principal_axis",
+    "scene_reason",
     "snap_to_part",
     "success_model_path",
     "table_depth_limits",

@@ -18,6 +18,22 @@ if TYPE_CHECKING:
         trial_seeds,
     )
     from grasp_studio.simulation.batch_config import STOP_GRACE_S, Backend, BatchConfig
+    from grasp_studio.simulation.clutter_batch import ClutterSummary, check_round_record, run_rounds
+    from grasp_studio.simulation.clutter_replay import SceneReplay
+    from grasp_studio.simulation.clutter_round import (
+        ClutterConfig,
+        RoundResult,
+        ScenePreview,
+        clutter_trial_config,
+        preview_scene,
+        run_round,
+    )
+    from grasp_studio.simulation.clutter_scene import (
+        ClutterScene,
+        SceneConfig,
+        build_scene,
+        read_masses,
+    )
     from grasp_studio.simulation.collect import CollectConfig, SceneOutcomes
     from grasp_studio.simulation.collect_run import (
         OutcomeStore,
@@ -48,6 +64,20 @@ if TYPE_CHECKING:
 
 # Each public name and the module that defines it.
 _HOMES: dict[str, str] = {
+    "ClutterConfig": "clutter_round",
+    "RoundResult": "clutter_round",
+    "ScenePreview": "clutter_round",
+    "clutter_trial_config": "clutter_round",
+    "preview_scene": "clutter_round",
+    "run_round": "clutter_round",
+    "ClutterScene": "clutter_scene",
+    "SceneConfig": "clutter_scene",
+    "build_scene": "clutter_scene",
+    "read_masses": "clutter_scene",
+    "ClutterSummary": "clutter_batch",
+    "run_rounds": "clutter_batch",
+    "check_round_record": "clutter_batch",
+    "SceneReplay": "clutter_replay",
     "TrialsSummary": "batch",
     "result_from_record": "batch",
     "run_trials": "batch",
@@ -87,24 +117,38 @@ __all__ = [
     "Backend",
     "BatchConfig",
     "CameraRig",
+    "ClutterConfig",
+    "ClutterScene",
+    "ClutterSummary",
     "CollectConfig",
     "OutcomeStore",
     "PhysicsConfig",
     "Replay",
     "ReplayError",
+    "RoundResult",
+    "SceneConfig",
     "SceneError",
     "SceneOutcomes",
+    "ScenePreview",
+    "SceneReplay",
     "SceneTask",
     "TrialConfig",
     "TrialLog",
     "TrialResult",
     "TrialsSummary",
+    "build_scene",
+    "check_round_record",
+    "clutter_trial_config",
     "degrade_points",
     "degrade_points_indexed",
     "object_placement",
     "objects_digest",
+    "preview_scene",
+    "read_masses",
     "result_from_record",
     "run_collection",
+    "run_round",
+    "run_rounds",
     "run_trial",
     "run_trials",
     "scene_tasks",
