@@ -14,7 +14,7 @@ import pytest
 
 from grasp_studio.grasp import FRANKA_LIKE
 from grasp_studio.objects import generate_object
-from grasp_studio.planner import plan_grasp
+from grasp_studio.planner import PlannerConfig, plan_grasp
 from grasp_studio.planner.scene_clearance import (
     FINGERS_HIT_NEIGHBOUR,
     SceneCheckConfig,
@@ -149,7 +149,8 @@ def test_true_segmentation_reads_the_ids() -> None:
 def test_a_grasp_whose_fingers_hit_a_neighbour_is_rejected_with_its_reason() -> None:
     points, labels = OBJECTS[0].sample_points(3000, seed=1)
     assert labels is not None
-    plan = plan_grasp(points, points[labels], table_z=0.0, gripper=FRANKA_LIKE)
+    every = PlannerConfig(check_every_candidate=True)  # as rounds plan: the next grasps known
+    plan = plan_grasp(points, points[labels], table_z=0.0, gripper=FRANKA_LIKE, config=every)
     grasp = plan.grasp
     # A neighbour standing where the left finger closes in: a small blob around the pad.
     finger = FRANKA_LIKE.boxes(grasp.width)[1]

@@ -7,10 +7,10 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from grasp_studio.studio.networks import NetworkRegistry
+from grasp_studio.studio.network_registry import NetworkRegistry
 from grasp_studio.studio.server import Studio, StudioConfig
-from grasp_studio.studio.testing import offline_client
 from grasp_studio.studio.view import ClientView
+from tests.studio_client import offline_client
 
 from .conftest import RESUNET_CHECKPOINT
 

@@ -69,9 +69,10 @@ def clutter_trial_config(
     table_z: float = 0.0,
 ) -> TrialConfig:
     """The trials' settings as a round uses them: segments are planned without cleaning (the
-    table is already cut away) and the planner drops at most 8 paths before its fallback."""
+    table is already cut away), the planner drops at most 8 paths before its fallback, and it
+    checks every candidate, so that the scene check has the next grasps to fall back on."""
     return TrialConfig(
-        planner=PlannerConfig(method=method, max_dropped=8),
+        planner=PlannerConfig(method=method, max_dropped=8, check_every_candidate=True),
         denoise=DenoiseConfig() if denoise else None,
         shake=shake,
         record_replay=record_replay,
