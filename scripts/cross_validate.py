@@ -19,7 +19,6 @@ both finished. See docs/training.md.
 from __future__ import annotations
 
 import argparse
-import csv
 import itertools
 import json
 import subprocess
@@ -28,16 +27,12 @@ from pathlib import Path
 
 from grasp_studio.dataset import GraspDataset, fold_assignment, load_dataset
 from grasp_studio.training import TrainConfig
-from grasp_studio.training.cross_validation import fold_stem, paired_difference, t_interval
-
-
-def finished_epochs(stem: Path) -> int:
-    """Epochs in a run's log (0 when it has none)."""
-    log = stem.with_name(stem.name + ".log.csv")
-    if not log.exists():
-        return 0
-    with log.open() as handle:
-        return sum(1 for _ in csv.DictReader(handle))
+from grasp_studio.training.cross_validation import (
+    finished_epochs,
+    fold_stem,
+    paired_difference,
+    t_interval,
+)
 
 
 def record_folds(runs: Path, dataset: GraspDataset, *, folds: int, seed: int) -> None:

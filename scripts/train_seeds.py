@@ -19,7 +19,6 @@ network is trained and scored on the same split ``s``: the networks are compared
 from __future__ import annotations
 
 import argparse
-import csv
 import itertools
 import json
 import subprocess
@@ -30,7 +29,11 @@ import numpy as np
 
 from grasp_studio.dataset import GraspDataset, load_dataset
 from grasp_studio.training import TrainConfig
-from grasp_studio.training.cross_validation import paired_difference, t_interval
+from grasp_studio.training.cross_validation import (
+    finished_epochs,
+    paired_difference,
+    t_interval,
+)
 
 NETWORKS = ("resunet", "unet", "encdec")
 SEEDS = (0, 1, 2)
@@ -54,15 +57,6 @@ def train(runs: Path, data: Path, *, epochs: int, threads: int) -> None:
         if stem.with_name(stem.name + ".state.pt").exists():
             command.append("--resume")
         subprocess.run(command, check=True)
-
-
-def finished_epochs(stem: Path) -> int:
-    """Epochs in a run's log (0 when it has none)."""
-    log = stem.with_name(stem.name + ".log.csv")
-    if not log.exists():
-        return 0
-    with log.open() as handle:
-        return sum(1 for _ in csv.DictReader(handle))
 
 
 def score(stem: Path, dataset: GraspDataset) -> dict[str, float]:

@@ -7,9 +7,9 @@ Each maps a (B, 1, 32, 32, 32) occupancy grid to (B, 1, 32, 32, 32) graspable lo
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from grasp_studio.lazy import lazy_exports
 from grasp_studio.networks.names import (
     ARCHITECTURE_NAMES,
     ARCHITECTURES,
@@ -61,13 +61,7 @@ _HOMES: dict[str, str] = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module 'grasp_studio.networks' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"grasp_studio.networks.{home}"), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(__name__, _HOMES, globals())
 
 
 __all__ = [

@@ -7,8 +7,9 @@ use, so that the command line can build its options from :class:`BatchConfig` wi
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from grasp_studio.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from grasp_studio.simulation.batch import (
@@ -156,13 +157,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module 'grasp_studio.simulation' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{home}"), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(__name__, _HOMES, globals())
 
 
 def __dir__() -> list[str]:

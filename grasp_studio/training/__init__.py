@@ -7,9 +7,9 @@ imported on first use.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from grasp_studio.lazy import lazy_exports
 from grasp_studio.training.config import Loss, TrainConfig, output_paths
 
 if TYPE_CHECKING:
@@ -40,13 +40,7 @@ _HOMES: dict[str, str] = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module 'grasp_studio.training' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"grasp_studio.training.{home}"), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(__name__, _HOMES, globals())
 
 
 __all__ = [

@@ -15,6 +15,17 @@ from pathlib import Path
 import numpy as np
 
 
+def finished_epochs(stem: Path) -> int:
+    """Epochs in the training log of the run with ``--out stem`` (0 when it has none)."""
+    import csv
+
+    log = stem.with_name(stem.name + ".log.csv")
+    if not log.exists():
+        return 0
+    with log.open() as handle:
+        return sum(1 for _ in csv.DictReader(handle))
+
+
 def fold_stem(runs: Path, fold: int) -> Path:
     """The ``--out`` stem of a candidate's run on ``fold``."""
     return runs / f"fold{fold}"
