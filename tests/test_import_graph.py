@@ -143,3 +143,15 @@ def test_a_private_module_of_another_package_is_refused(monkeypatch: pytest.Monk
     assert "private" in (_violation("grasp_studio.studio.view", "grasp_studio._hidden") or "")
     assert _violation("grasp_studio.pipeline", "grasp_studio.planner._inner") is not None
     assert _violation("grasp_studio.planner.plan", "grasp_studio.planner._inner") is None
+
+
+def test_every_import_of_the_package_names_a_module_that_exists() -> None:
+    # mypy's ignore_missing_imports would let a renamed module's old name through, and an
+    # editable install elsewhere can still answer it: the tree itself must have it.
+    missing = [
+        f"{MODULES[module]}:{line}: {target}"
+        for module in MODULES
+        for line, target in _imports(module)
+        if target.startswith("grasp_studio") and target not in MODULES
+    ]
+    assert missing == []

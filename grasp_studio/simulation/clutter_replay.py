@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from grasp_studio.files import atomic_write_bytes
+from grasp_studio.safe_files import atomic_write_bytes
 from grasp_studio.simulation.replay import ReplayError
 
 if TYPE_CHECKING:
