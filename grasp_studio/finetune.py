@@ -54,10 +54,9 @@ class FinetuneError(GraspStudioError):
 class FinetuneConfig:
     """How a network is taught from label sets (the ``grasp-studio finetune`` options)."""
 
-    # The defaults: 5 labelled bottles (a category the shipped sparse Res-U-Net has never
-    # seen) lift the IoU on 5 other bottles from 0.37 to 0.75-0.82 (three seeds), and the test
-    # IoU of its own categories drops by 0.4-2.8 points; about 30 s of one core
-    # (docs/training.md, "Teaching from labels").
+    # The defaults are the measured recipe: a new category learned from a few labelled
+    # objects at a small cost to the known ones (figures: docs/training.md, "Teaching from
+    # labels").
     steps: int = 60
     """Optimiser steps (the budget the learning rate decays over)."""
     max_seconds: float = 300.0
