@@ -392,12 +392,12 @@ def test_a_corrupt_checkpoint_is_refused_before_any_worker_starts(
 ) -> None:
     from grasp_studio.checkpoints import CheckpointError, CheckpointInfo, save_checkpoint
     from grasp_studio.networks import build_network
-    from grasp_studio.simulation import batch
+    from grasp_studio.simulation import batch, task_pool
 
     def no_pool(*args: object, **kwargs: object) -> None:
         raise AssertionError("a worker pool was started for a corrupt checkpoint")
 
-    monkeypatch.setattr(batch, "ProcessPoolExecutor", no_pool)
+    monkeypatch.setattr(task_pool, "ProcessPoolExecutor", no_pool)
     objects = [box_object(0.04)]
     garbage = tmp_path / "garbage.safetensors"
     garbage.write_bytes(b"\x00" * 100)

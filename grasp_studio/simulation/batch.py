@@ -6,13 +6,12 @@ what finished, marked ``interrupted``; ``completed`` trials are not run again (r
 from __future__ import annotations
 
 import dataclasses
-import signal
+import functools
 import statistics
 import threading
 import time
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -22,13 +21,13 @@ import numpy as np
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.grasp import Grasp
 from grasp_studio.simulation.batch_config import BatchConfig
+from grasp_studio.simulation.task_pool import run_on_pool, run_on_ray
 from grasp_studio.simulation.trial import FAILURE_MODES, TrialConfig, TrialResult, run_trial
 
 if TYPE_CHECKING:
     from grasp_studio.objects import GraspObject
 
 # How often a waiting batch looks at its stop event.
-_POLL_S = 0.2
 
 
 @dataclass
@@ -198,25 +197,18 @@ class _TrialRunner:
         return light(result)
 
 
-_WORKER: _TrialRunner | None = None
+class _TrialWorker:
+    """A pool or Ray worker: ``(number, object index, seed)`` tasks under one config."""
 
+    def __init__(
+        self, objects: Sequence[GraspObject], checkpoint: str, config: TrialConfig
+    ) -> None:
+        self.runner = _TrialRunner(objects, checkpoint, threads=1)
+        self.config = config
 
-def _ignore_interrupts() -> None:
-    """Leave Ctrl-C to the batch's owner: a terminal sends it to every worker as well, and a
-    worker interrupted mid-trial would lose the trial instead of finishing it."""
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def _init_process(objects: Sequence[GraspObject], checkpoint: str) -> None:
-    global _WORKER  # one runner per pool process, built once by the pool's initializer
-    _ignore_interrupts()
-    _WORKER = _TrialRunner(objects, checkpoint, threads=1)
-
-
-def _run_in_process(index: int, seed: int, config: TrialConfig) -> tuple[int, TrialResult]:
-    assert _WORKER is not None
-    return index, _WORKER.run(index, seed, config)
+    def __call__(self, task: tuple[int, int, int]) -> TrialResult:
+        _, index, seed = task
+        return self.runner.run(index, seed, self.config)
 
 
 def run_trials(
@@ -272,19 +264,23 @@ def run_trials(
         from grasp_studio.checkpoints import load_checkpoint
 
         load_checkpoint(checkpoint_path)
+    tasks = [(number, *specs[number]) for number in todo]
+    make_worker = functools.partial(_TrialWorker, list(objects), str(checkpoint_path), config)
+
+    def task_finished(task: tuple[int, int, int], result: TrialResult) -> None:
+        finished(task[0], result)
+
     if not todo:
         pass
     elif batch.backend == "ray":
-        _run_ray(
-            objects,
-            str(checkpoint_path),
-            [(n, *specs[n]) for n in todo],
-            config,
-            workers,
-            batch.ray_address or None,
-            finished,
-            stop,
-            batch.grace_s,
+        run_on_ray(
+            tasks,
+            make_worker,
+            workers=workers,
+            ray_address=batch.ray_address or None,
+            finished=task_finished,
+            stop=stop,
+            grace_s=batch.grace_s,
         )
     elif workers == 1:
         runner = _TrialRunner(objects, str(checkpoint_path), threads=None)
@@ -293,15 +289,13 @@ def run_trials(
                 break
             finished(number, runner.run(*specs[number], config))
     else:
-        _run_pool(
-            objects,
-            str(checkpoint_path),
-            [(n, *specs[n]) for n in todo],
-            config,
-            workers,
-            finished,
-            stop,
-            batch.grace_s,
+        run_on_pool(
+            tasks,
+            make_worker,
+            workers=workers,
+            finished=task_finished,
+            stop=stop,
+            grace_s=batch.grace_s,
         )
     ordered = [results[number] for number in sorted(results)]
     return TrialsSummary(
@@ -311,131 +305,3 @@ def run_trials(
         n_planned=len(specs),
         interrupted=len(ordered) < len(specs),
     )
-
-
-def _run_pool(
-    objects: Sequence[GraspObject],
-    checkpoint: str,
-    tasks: list[tuple[int, int, int]],
-    config: TrialConfig,
-    workers: int,
-    finished: Callable[[int, TrialResult], None],
-    stop: threading.Event,
-    grace_s: float,
-) -> None:
-    """``(number, object index, seed)`` tasks on a local process pool, stoppable."""
-    import multiprocessing
-
-    # spawn, not fork: torch and pybullet state must not be inherited mid-flight.
-    pool = ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=multiprocessing.get_context("spawn"),
-        initializer=_init_process,
-        initargs=(list(objects), checkpoint),
-    )
-    clean = False
-    try:
-        # One task per worker at a time: a task handed to the pool is queued to a worker and
-        # can no longer be cancelled, so the rest wait here, where a stop drops them.
-        queue = deque(tasks)
-        pending: dict[Future, int] = {}
-        deadline: float | None = None
-        while queue or pending:
-            if stop.is_set() and deadline is None:
-                queue.clear()
-                deadline = time.monotonic() + grace_s
-            if deadline is not None and time.monotonic() >= deadline:
-                break
-            while queue and len(pending) < workers:
-                number, index, trial_seed = queue.popleft()
-                pending[pool.submit(_run_in_process, index, trial_seed, config)] = number
-            if not pending:
-                break
-            done, _ = wait(pending, timeout=_POLL_S, return_when=FIRST_COMPLETED)
-            for future in done:
-                number = pending.pop(future)
-                _, result = future.result()
-                finished(number, result)
-        clean = not pending
-    finally:
-        _end_pool(pool, wait_for_workers=clean)
-
-
-def _end_pool(pool: ProcessPoolExecutor, *, wait_for_workers: bool) -> None:
-    """Shut the pool down; when trials are still running, end its worker processes too."""
-    # The executor has no public way to end running workers (before Python 3.14): its process
-    # table is the only handle on them, and leaving them would leave orphans.
-    processes = list(getattr(pool, "_processes", {}).values())
-    pool.shutdown(wait=wait_for_workers, cancel_futures=True)
-    if not wait_for_workers:
-        for process in processes:
-            if process.is_alive():
-                process.terminate()
-        for process in processes:
-            process.join(timeout=5.0)
-            if process.is_alive():
-                process.kill()
-                process.join()
-
-
-def _run_ray(
-    objects: Sequence[GraspObject],
-    checkpoint: str,
-    tasks: list[tuple[int, int, int]],
-    config: TrialConfig,
-    workers: int,
-    ray_address: str | None,
-    finished: Callable[[int, TrialResult], None],
-    stop: threading.Event,
-    grace_s: float,
-) -> None:
-    """``(number, object index, seed)`` tasks on Ray actors, one at a time each, stoppable."""
-    try:
-        import ray
-    except ImportError:
-        raise GraspStudioError("the ray backend needs ray: pip install 'ray[default]'") from None
-    if not ray.is_initialized():
-        # Left running for the next batch (a sweep runs many); Ray ends it when this exits.
-        ray.init(address=ray_address, include_dashboard=False, log_to_driver=False)
-    actor_class = ray.remote(num_cpus=1)(_RayTrialActor)
-    actors: list[Any] = []
-    try:
-        objects_ref = ray.put(list(objects))
-        actors = [actor_class.remote(objects_ref, checkpoint) for _ in range(workers)]
-        queue = deque(tasks)
-        idle = list(actors)
-        in_flight: dict[Any, Any] = {}
-        deadline: float | None = None
-        while queue or in_flight:
-            if stop.is_set() and deadline is None:
-                queue.clear()  # not started: cancelled
-                deadline = time.monotonic() + grace_s
-            if deadline is not None and time.monotonic() >= deadline:
-                break
-            while idle and queue:
-                actor = idle.pop()
-                in_flight[actor.run.remote(*queue.popleft(), config)] = actor
-            if not in_flight:
-                break
-            ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=_POLL_S)
-            for ref in ready:
-                idle.append(in_flight.pop(ref))
-                number, result = ray.get(ref)
-                finished(number, result)
-    finally:
-        # Actors of this batch end with it, done or stopped: no worker is left running.
-        for actor in actors:
-            ray.kill(actor)
-
-
-class _RayTrialActor:
-    """Ray actor around :class:`_TrialRunner` (one network load per actor)."""
-
-    def __init__(self, objects: Sequence[GraspObject], checkpoint: str) -> None:
-        _ignore_interrupts()
-        self.runner = _TrialRunner(objects, checkpoint, threads=1)
-
-    def run(
-        self, number: int, index: int, seed: int, config: TrialConfig
-    ) -> tuple[int, TrialResult]:
-        return number, self.runner.run(index, seed, config)

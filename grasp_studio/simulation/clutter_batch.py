@@ -9,26 +9,24 @@ cancelled, running ones get a grace period, workers are ended); rounds already d
 
 from __future__ import annotations
 
+import functools
 import statistics
 import threading
 import time
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.simulation.batch import _end_pool, _ignore_interrupts
 from grasp_studio.simulation.batch_config import STOP_GRACE_S, Backend
 from grasp_studio.simulation.clutter_round import ClutterConfig, RoundResult, run_round
 from grasp_studio.simulation.outcome import FAILURE_MODES
+from grasp_studio.simulation.task_pool import run_on_pool, run_on_ray
 
 if TYPE_CHECKING:
     from grasp_studio.objects import GraspObject
-
-_POLL_S = 0.2
 
 
 def check_round_record(record: Mapping[str, Any]) -> None:
@@ -119,27 +117,17 @@ class _RoundRunner:
         return result
 
 
-_WORKER: _RoundRunner | None = None
+class _RoundWorker:
+    """A pool or Ray worker: ``(number, seed)`` rounds under one config."""
 
-
-def _init_process(objects: Sequence[GraspObject], checkpoint: str) -> None:
-    global _WORKER  # one runner per pool process, built once by the pool's initializer
-    _ignore_interrupts()
-    _WORKER = _RoundRunner(objects, checkpoint, threads=1)
-
-
-def _run_in_process(number: int, seed: int, config: ClutterConfig) -> tuple[int, RoundResult]:
-    assert _WORKER is not None
-    return number, _WORKER.run(seed, config)
-
-
-class _RayRoundActor:
-    def __init__(self, objects: Sequence[GraspObject], checkpoint: str) -> None:
-        _ignore_interrupts()
+    def __init__(
+        self, objects: Sequence[GraspObject], checkpoint: str, config: ClutterConfig
+    ) -> None:
         self.runner = _RoundRunner(objects, checkpoint, threads=1)
+        self.config = config
 
-    def run(self, number: int, seed: int, config: ClutterConfig) -> tuple[int, RoundResult]:
-        return number, self.runner.run(seed, config)
+    def __call__(self, task: tuple[int, int]) -> RoundResult:
+        return self.runner.run(task[1], self.config)
 
 
 def run_rounds(
@@ -184,19 +172,22 @@ def run_rounds(
         from grasp_studio.checkpoints import load_checkpoint
 
         load_checkpoint(checkpoint_path)
+    make_worker = functools.partial(_RoundWorker, list(objects), str(checkpoint_path), config)
+
+    def task_finished(task: tuple[int, int], result: RoundResult) -> None:
+        finished(task[0], result)
+
     if not todo:
         pass
     elif backend == "ray":
-        _run_ray(
-            objects,
-            str(checkpoint_path),
+        run_on_ray(
             tasks,
-            config,
-            workers,
-            ray_address,
-            finished,
-            stop,
-            grace_s,
+            make_worker,
+            workers=workers,
+            ray_address=ray_address,
+            finished=task_finished,
+            stop=stop,
+            grace_s=grace_s,
         )
     elif workers == 1:
         runner = _RoundRunner(objects, str(checkpoint_path), threads=1)
@@ -205,7 +196,14 @@ def run_rounds(
                 break
             finished(number, runner.run(round_seed, config))
     else:
-        _run_pool(objects, str(checkpoint_path), tasks, config, workers, finished, stop, grace_s)
+        run_on_pool(
+            tasks,
+            make_worker,
+            workers=workers,
+            finished=task_finished,
+            stop=stop,
+            grace_s=grace_s,
+        )
     ordered = [records[k] for k in sorted(records)]
     return ClutterSummary(
         records=ordered,
@@ -214,92 +212,3 @@ def run_rounds(
         wall_s=time.perf_counter() - tick,
         config=config,
     )
-
-
-def _run_pool(
-    objects: Sequence[GraspObject],
-    checkpoint: str,
-    tasks: list[tuple[int, int]],
-    config: ClutterConfig,
-    workers: int,
-    finished: Callable[[int, RoundResult], None],
-    stop: threading.Event,
-    grace_s: float,
-) -> None:
-    import multiprocessing
-
-    pool = ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=multiprocessing.get_context("spawn"),
-        initializer=_init_process,
-        initargs=(list(objects), checkpoint),
-    )
-    clean = False
-    try:
-        queue = deque(tasks)
-        pending: dict[Future, int] = {}
-        deadline: float | None = None
-        while queue or pending:
-            if stop.is_set() and deadline is None:
-                queue.clear()
-                deadline = time.monotonic() + grace_s
-            if deadline is not None and time.monotonic() >= deadline:
-                break
-            while queue and len(pending) < workers:
-                number, round_seed = queue.popleft()
-                pending[pool.submit(_run_in_process, number, round_seed, config)] = number
-            if not pending:
-                break
-            done, _ = wait(pending, timeout=_POLL_S, return_when=FIRST_COMPLETED)
-            for future in done:
-                pending.pop(future)
-                finished(*future.result())
-        clean = not pending
-    finally:
-        _end_pool(pool, wait_for_workers=clean)
-
-
-def _run_ray(
-    objects: Sequence[GraspObject],
-    checkpoint: str,
-    tasks: list[tuple[int, int]],
-    config: ClutterConfig,
-    workers: int,
-    ray_address: str | None,
-    finished: Callable[[int, RoundResult], None],
-    stop: threading.Event,
-    grace_s: float,
-) -> None:
-    try:
-        import ray
-    except ImportError:
-        raise GraspStudioError("the ray backend needs ray: pip install 'ray[default]'") from None
-    if not ray.is_initialized():
-        ray.init(address=ray_address, include_dashboard=False, log_to_driver=False)
-    actor_class = ray.remote(num_cpus=1)(_RayRoundActor)
-    actors: list[Any] = []
-    try:
-        objects_ref = ray.put(list(objects))
-        actors = [actor_class.remote(objects_ref, checkpoint) for _ in range(workers)]
-        queue = deque(tasks)
-        idle = list(actors)
-        in_flight: dict[Any, Any] = {}
-        deadline: float | None = None
-        while queue or in_flight:
-            if stop.is_set() and deadline is None:
-                queue.clear()
-                deadline = time.monotonic() + grace_s
-            if deadline is not None and time.monotonic() >= deadline:
-                break
-            while idle and queue:
-                actor = idle.pop()
-                in_flight[actor.run.remote(*queue.popleft(), config)] = actor
-            if not in_flight:
-                break
-            ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=_POLL_S)
-            for ref in ready:
-                idle.append(in_flight.pop(ref))
-                finished(*ray.get(ref))
-    finally:
-        for actor in actors:
-            ray.kill(actor)

@@ -14,13 +14,10 @@ count or backend, holds what an uninterrupted one would (lines in completion ord
 
 from __future__ import annotations
 
+import functools
 import io
-import signal
 import threading
-import time
-from collections import deque
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -30,6 +27,7 @@ import numpy as np
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.safe_files import atomic_write_bytes
 from grasp_studio.simulation.collect import CollectConfig, SceneOutcomes, collect_scene
+from grasp_studio.simulation.task_pool import run_on_pool, run_on_ray
 from grasp_studio.simulation.trial_log import TrialLog
 
 if TYPE_CHECKING:
@@ -38,7 +36,6 @@ if TYPE_CHECKING:
 SCENES_FOLDER = "scenes"
 # Seconds a stopped run waits for its running scenes before ending their workers.
 STOP_GRACE_S = 30.0
-_POLL_S = 0.2
 
 
 @dataclass(frozen=True)
@@ -129,18 +126,17 @@ class _SceneRunner:
         return task, outcomes
 
 
-_WORKER: _SceneRunner | None = None
+class _SceneWorker:
+    """A pool or Ray worker: scenes under one config."""
 
+    def __init__(
+        self, objects: Sequence[GraspObject], checkpoint: str, config: CollectConfig
+    ) -> None:
+        self.runner = _SceneRunner(objects, checkpoint, threads=1)
+        self.config = config
 
-def _init_process(objects: Sequence[GraspObject], checkpoint: str) -> None:
-    global _WORKER  # one runner per pool process, built by the pool's initializer
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run owner's to handle
-    _WORKER = _SceneRunner(objects, checkpoint, threads=1)
-
-
-def _run_in_process(task: SceneTask, config: CollectConfig) -> tuple[SceneTask, SceneOutcomes]:
-    assert _WORKER is not None
-    return _WORKER.run(task, config)
+    def __call__(self, task: SceneTask) -> SceneOutcomes:
+        return self.runner.run(task, self.config)[1]
 
 
 def run_collection(
@@ -169,8 +165,17 @@ def run_collection(
     stop = stop or threading.Event()
     if not tasks:
         return
+    make_worker = functools.partial(_SceneWorker, list(objects), str(checkpoint), config)
     if backend == "ray":
-        _run_ray(objects, str(checkpoint), config, tasks, finished, workers, ray_address, stop)
+        run_on_ray(
+            tasks,
+            make_worker,
+            workers=workers,
+            ray_address=ray_address,
+            finished=finished,
+            stop=stop,
+            grace_s=STOP_GRACE_S,
+        )
     elif workers == 1:
         runner = _SceneRunner(objects, str(checkpoint), threads=None)
         for task in tasks:
@@ -178,106 +183,11 @@ def run_collection(
                 break
             finished(*runner.run(task, config))
     else:
-        _run_pool(objects, str(checkpoint), config, tasks, finished, workers, stop)
-
-
-def _run_pool(
-    objects: Sequence[GraspObject],
-    checkpoint: str,
-    config: CollectConfig,
-    tasks: Sequence[SceneTask],
-    finished: Callable[[SceneTask, SceneOutcomes], None],
-    workers: int,
-    stop: threading.Event,
-) -> None:
-    import multiprocessing
-
-    pool = ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=multiprocessing.get_context("spawn"),
-        initializer=_init_process,
-        initargs=(list(objects), checkpoint),
-    )
-    processes: list[Any] = []
-    clean = False
-    try:
-        queue = deque(tasks)
-        pending: dict[Future, SceneTask] = {}
-        deadline: float | None = None
-        while queue or pending:
-            if stop.is_set() and deadline is None:
-                queue.clear()
-                deadline = time.monotonic() + STOP_GRACE_S
-            if deadline is not None and time.monotonic() >= deadline:
-                break
-            while queue and len(pending) < workers:
-                task = queue.popleft()
-                pending[pool.submit(_run_in_process, task, config)] = task
-            processes = list(getattr(pool, "_processes", {}).values())
-            done, _ = wait(pending, timeout=_POLL_S, return_when=FIRST_COMPLETED)
-            for future in done:
-                pending.pop(future)
-                finished(*future.result())
-        clean = not pending
-    finally:
-        pool.shutdown(wait=clean, cancel_futures=True)
-        if not clean:  # scenes still running: end their workers, leave no orphan behind
-            for process in processes:
-                if process.is_alive():
-                    process.terminate()
-                process.join(timeout=5.0)
-
-
-def _run_ray(
-    objects: Sequence[GraspObject],
-    checkpoint: str,
-    config: CollectConfig,
-    tasks: Sequence[SceneTask],
-    finished: Callable[[SceneTask, SceneOutcomes], None],
-    workers: int,
-    ray_address: str | None,
-    stop: threading.Event,
-) -> None:
-    try:
-        import ray
-    except ImportError:
-        raise GraspStudioError("the ray backend needs ray: pip install 'ray[default]'") from None
-    if not ray.is_initialized():
-        ray.init(address=ray_address, include_dashboard=False, log_to_driver=False)
-    actor_class = ray.remote(num_cpus=1)(_RaySceneActor)
-    actors: list[Any] = []
-    try:
-        objects_ref = ray.put(list(objects))
-        actors = [actor_class.remote(objects_ref, checkpoint) for _ in range(workers)]
-        queue = deque(tasks)
-        idle = list(actors)
-        in_flight: dict[Any, Any] = {}
-        deadline: float | None = None
-        while queue or in_flight:
-            if stop.is_set() and deadline is None:
-                queue.clear()
-                deadline = time.monotonic() + STOP_GRACE_S
-            if deadline is not None and time.monotonic() >= deadline:
-                break
-            while idle and queue:
-                actor = idle.pop()
-                in_flight[actor.run.remote(queue.popleft(), config)] = actor
-            ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=_POLL_S)
-            for ref in ready:
-                idle.append(in_flight.pop(ref))
-                finished(*ray.get(ref))
-    finally:
-        for actor in actors:
-            ray.kill(actor)
-
-
-class _RaySceneActor:
-    """Ray actor around :class:`_SceneRunner` (one network load per actor)."""
-
-    def __init__(self, objects: Sequence[GraspObject], checkpoint: str) -> None:
-        if threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-        self.runner = _SceneRunner(objects, checkpoint, threads=1)
-
-    def run(self, task: SceneTask, config: CollectConfig) -> tuple[SceneTask, SceneOutcomes]:
-        return self.runner.run(task, config)
+        run_on_pool(
+            tasks,
+            make_worker,
+            workers=workers,
+            finished=finished,
+            stop=stop,
+            grace_s=STOP_GRACE_S,
+        )
