@@ -20,13 +20,12 @@ if TYPE_CHECKING:
     )
     from grasp_studio.simulation.batch_config import STOP_GRACE_S, Backend, BatchConfig
     from grasp_studio.simulation.clutter_batch import ClutterSummary, check_round_record, run_rounds
+    from grasp_studio.simulation.clutter_preview import ScenePreview, preview_scene
     from grasp_studio.simulation.clutter_replay import SceneReplay
     from grasp_studio.simulation.clutter_round import (
         ClutterConfig,
         RoundResult,
-        ScenePreview,
         clutter_trial_config,
-        preview_scene,
         run_round,
     )
     from grasp_studio.simulation.clutter_scene import (
@@ -67,9 +66,9 @@ if TYPE_CHECKING:
 _HOMES: dict[str, str] = {
     "ClutterConfig": "clutter_round",
     "RoundResult": "clutter_round",
-    "ScenePreview": "clutter_round",
+    "ScenePreview": "clutter_preview",
     "clutter_trial_config": "clutter_round",
-    "preview_scene": "clutter_round",
+    "preview_scene": "clutter_preview",
     "run_round": "clutter_round",
     "ClutterScene": "clutter_scene",
     "SceneConfig": "clutter_scene",
