@@ -85,8 +85,8 @@ class FinetuneConfig:
     """Without --eval: share of the label sets held back to measure the IoU on (none are
     held back from fewer than 3)."""
     freeze_norm: bool = True
-    """Keep the normalisation layers' running statistics: a few small batches of one new
-    category would otherwise shift them for every category."""
+    """Freeze the normalisation layers' running statistics (True) or let the new batches move
+    them: a few small batches of one new category would shift them for every category."""
     threads: int = 1
     """Torch CPU threads (0: leave as is). One: the sparse network's small operations gain
     little from a second thread, and the studio keeps the other core for painting."""

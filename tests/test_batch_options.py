@@ -5,7 +5,9 @@ result, and shown in ``--help`` without ``None`` placeholders."""
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import re
+from pathlib import Path
 
 import pytest
 import tyro
@@ -60,6 +62,31 @@ def test_run_json_holds_what_shapes_results_and_nothing_else() -> None:
         ("noise", 0.9),
     ]
     assert run_settings("sweep", sweep, [])["density"] == "1,0.5"
+
+
+def test_the_learned_planner_records_its_success_model(tmp_path: Path) -> None:
+    from grasp_studio.planner import PlannerConfig, success_model_path
+
+    shipped = success_model_path(PlannerConfig())
+    learned = _parse(TrialsConfig, ["--objects", "generated:1", "--planner", "learned"])
+    assert (
+        run_settings("trials", learned, [])["success_model_sha256"]
+        == hashlib.sha256(shipped.read_bytes()).hexdigest()
+    )
+    other = tmp_path / "other.safetensors"
+    other.write_bytes(shipped.read_bytes() + b" ")
+    chosen = _parse(
+        TrialsConfig,
+        ["--objects", "generated:1", "--planner", "learned", "--success-model", str(other)],
+    )
+    assert isinstance(chosen, TrialsConfig)
+    assert chosen.trial.trial_config(density=1, noise=0).planner.success_model == str(other)
+    assert (
+        run_settings("trials", chosen, [])["success_model_sha256"]
+        == hashlib.sha256(other.read_bytes()).hexdigest()
+    )
+    # Other planners never read a success model, so their runs do not depend on one.
+    assert "success_model_sha256" not in run_settings("trials", _parse(TrialsConfig, ARGS), [])
 
 
 def test_the_shared_defaults_agree_with_the_stages() -> None:

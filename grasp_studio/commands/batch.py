@@ -94,6 +94,7 @@ class TrialOptions:
         checkpoint: Network checkpoint (.safetensors).
         planner: paper (the paper's procedure), improved, or learned (the improved one's
             checked paths ranked by predicted success).
+        success_model: Learned planner: the success-model checkpoint (.safetensors).
         graspable: What the planner plans on: learned (the network's part), geometry, or
             learned+fallback (geometry when the learned part gives no grasp).
         denoise: Clean the perceived points before voxelizing (table crop, statistical
@@ -106,6 +107,9 @@ class TrialOptions:
     perception: Literal["cameras", "complete"] = "cameras"
     checkpoint: Path = DEFAULT_CHECKPOINT
     planner: Method = "improved"
+    success_model: Annotated[
+        Path | None, tyro.conf.arg(metavar="PATH"), _hint("the shipped one")
+    ] = None
     graspable: Annotated[
         Literal["learned", "learned+fallback", "geometry"] | None,
         tyro.conf.arg(metavar="{learned,learned+fallback,geometry}"),
@@ -125,7 +129,11 @@ class TrialOptions:
             perception=self.perception,
             density=density,
             noise=noise,
-            planner=PlannerConfig(method=self.planner, graspable=self.graspable),
+            planner=PlannerConfig(
+                method=self.planner,
+                graspable=self.graspable,
+                success_model=None if self.success_model is None else str(self.success_model),
+            ),
             physics=PhysicsConfig(collision=self.collision),
             best_guess_fraction=self.best_guess_fraction,
             denoise=DenoiseConfig() if self.denoise else None,
@@ -169,8 +177,10 @@ NOT_RECORDED = frozenset(
 
 def run_settings(command: str, options: object, objects: Sequence[GraspObject]) -> dict[str, Any]:
     """``run.json`` of a batch: its command and every option of ``options`` (a dataclass of
-    option groups) that shapes the results, with the checkpoint's SHA-256 for its path and the
-    objects' content digest for their source (a moved object folder still resumes)."""
+    option groups) that shapes the results, with the checkpoint's SHA-256 for its path (and
+    the success model's, for the learned planner) and the objects' content digest for their
+    source (a moved object folder still resumes)."""
+    from grasp_studio.planner import PlannerConfig, success_model_path
     from grasp_studio.simulation import objects_digest
 
     settings: dict[str, Any] = {"command": command}
@@ -182,6 +192,10 @@ def run_settings(command: str, options: object, objects: Sequence[GraspObject]) 
                 add(value)
             elif item.name == "checkpoint":
                 settings["checkpoint_sha256"] = checkpoint_digest(Path(value))
+            elif item.name == "success_model":
+                if getattr(record, "planner", None) == "learned":
+                    chosen = PlannerConfig(success_model=None if value is None else str(value))
+                    settings["success_model_sha256"] = checkpoint_digest(success_model_path(chosen))
             elif item.name not in NOT_RECORDED:
                 settings[item.name] = str(value) if isinstance(value, Path) else value
 
