@@ -179,3 +179,14 @@ def test_learns_that_grasps_far_from_the_centre_slip() -> None:
     net = _fit_network(shuffled, config, 16, [])
     model = SuccessModel(net=net, info=SuccessInfo())
     assert auc(model.predict_features(test.grids, test.numbers), test.success) < 0.8
+
+
+def test_an_object_keeps_its_side_of_the_split_as_collections_grow() -> None:
+    small = np.array([f"object-{i}" for i in range(40)], dtype=object)
+    large = np.array([f"object-{i}" for i in range(400)], dtype=object)
+    held_small = held_out_objects(small, 0.2, seed=0)
+    held_large = held_out_objects(large, 0.2, seed=0)
+    assert np.array_equal(held_small, held_large[:40])  # the same names, the same side
+    assert 0.15 < held_large.mean() < 0.25
+    assert not np.array_equal(held_large, held_out_objects(large, 0.2, seed=1))
+    assert held_out_objects(small[:1], 0.2, seed=0).tolist() == [True]  # never none held out

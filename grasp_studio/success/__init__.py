@@ -19,7 +19,7 @@ from grasp_studio.success.features import (
     grasp_features,
     object_cloud,
 )
-from grasp_studio.success.training import SuccessTrainConfig, train_success_model
+from grasp_studio.success.training import SuccessTrainConfig, score_held_out, train_success_model
 
 if TYPE_CHECKING:
     from grasp_studio.success.model import (
@@ -57,6 +57,7 @@ __all__ = [
     "load_success_model",
     "object_cloud",
     "save_success_model",
+    "score_held_out",
     "train_success_model",
 ]
 

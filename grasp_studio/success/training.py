@@ -153,13 +153,21 @@ def load_outcomes(folders: list[Path], grid: int = 16) -> tuple[OutcomeSet, dict
 
 
 def held_out_objects(names: np.ndarray, fraction: float, seed: int) -> np.ndarray:
-    """(n,) True for the outcomes of held-out objects (a seeded hash of the name decides)."""
+    """(n,) True for the outcomes of held-out objects.
+
+    A seeded hash of each name alone decides (held out when it falls in the lowest
+    ``fraction`` of the hash range), so an object keeps its side as collections grow: a model
+    trained with one seed never saw the objects held out of any later, larger collection.
+    Should no name fall there, the lowest-hashed one is held out."""
+
+    def draw(name: str) -> float:
+        digest = hashlib.sha256(f"{seed}:{name}".encode()).digest()
+        return int.from_bytes(digest[:8], "big") / 2.0**64
+
     unique = sorted(set(names.tolist()))
-
-    def rank(name: str) -> str:
-        return hashlib.sha256(f"{seed}:{name}".encode()).hexdigest()
-
-    chosen = set(sorted(unique, key=rank)[: max(1, round(fraction * len(unique)))])
+    chosen = {name for name in unique if draw(name) < fraction}
+    if not chosen and unique:
+        chosen = {min(unique, key=draw)}
     return np.array([name in chosen for name in names.tolist()], dtype=bool)
 
 
@@ -354,4 +362,24 @@ def train_success_model(
     )
     save_success_model(out.with_suffix(".safetensors"), net, info)
     atomic_write_text(out.with_suffix(".json"), json.dumps({**report, "log": log}, indent=1))
+    return report
+
+
+def score_held_out(
+    folders: list[Path], models: list[Path], *, held_out: float = 0.2, seed: int = 0
+) -> dict[str, Any]:
+    """Held-out figures of saved success models on the objects :func:`train_success_model`
+    holds out of ``folders`` with the same ``held_out`` and ``seed``: a model trained with that
+    seed never saw them (see :func:`held_out_objects`), so models compare on one set."""
+    from grasp_studio.success.model import load_success_model
+
+    data, _ = load_outcomes(folders)
+    test = data.subset(held_out_objects(data.objects, held_out, seed))
+    report: dict[str, Any] = {
+        "held_out_outcomes": len(test),
+        "held_out_objects": len(set(test.objects.tolist())),
+    }
+    for path in models:
+        model = load_success_model(path)
+        report[str(path)] = figures(model.predict_features(test.grids, test.numbers), test)
     return report
