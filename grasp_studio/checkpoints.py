@@ -20,7 +20,14 @@ from safetensors.torch import load_file, save
 from grasp_studio.archives import ArchiveError, check_safetensors, strict_json
 from grasp_studio.dataset import GraspDataset, Split
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.networks import ARCHITECTURES, MAX_LEVELS, Architecture, GraspNet, build_network
+from grasp_studio.networks import (
+    ARCHITECTURES,
+    MAX_LEVELS,
+    SPARSE_ARCHITECTURES,
+    Architecture,
+    GraspNet,
+    build_network,
+)
 from grasp_studio.safe_files import atomic_write_bytes
 
 METADATA_KEY = "grasp_studio"
@@ -47,6 +54,8 @@ class CheckpointInfo:
             networks, ``resunet-pre``, ``resunet``, ``unet`` and ``encdec`` dense ones.
         base_width: Channels of the first stage.
         levels: Number of down-sampling stages.
+        dense_levels: A sparse network's coarsest levels computed on every cell of their grid
+            (0 in checkpoints written before the option; the weights' shapes do not show it).
         split: The model split (see :class:`grasp_studio.dataset.Split`), or None.
         data_sha256: Hash of the training data.
         data_source: Path the training data was read from.
@@ -59,6 +68,7 @@ class CheckpointInfo:
     architecture: Architecture
     base_width: int
     levels: int
+    dense_levels: int = 0
     split: dict[str, Any] | None = None
     data_sha256: str = ""
     data_source: str = ""
@@ -101,6 +111,12 @@ class CheckpointInfo:
                 f"base_width {info.base_width} and levels {info.levels} must be >= 1 "
                 f"and levels <= {MAX_LEVELS}"
             )
+        sparse = info.architecture in SPARSE_ARCHITECTURES
+        if not 0 <= info.dense_levels <= (info.levels if sparse else 0):
+            raise ValueError(
+                f"dense_levels {info.dense_levels} is not possible for a {info.architecture} "
+                f"network of {info.levels} levels"
+            )
         if info.split is not None:
             try:
                 Split.from_dict(info.split)
@@ -115,6 +131,7 @@ _FIELD_TYPES: dict[str, tuple[type, ...]] = {
     "architecture": (str,),
     "base_width": (int,),
     "levels": (int,),
+    "dense_levels": (int,),
     "split": (dict, type(None)),
     "data_sha256": (str,),
     "data_source": (str,),
@@ -200,7 +217,10 @@ def _check_declared_shapes(path: Path, header: dict[str, Any], info: CheckpointI
     try:
         with torch.device("meta"):
             skeleton = build_network(
-                info.architecture, base_width=info.base_width, levels=info.levels
+                info.architecture,
+                base_width=info.base_width,
+                levels=info.levels,
+                dense_levels=info.dense_levels,
             )
     except (RuntimeError, ValueError, TypeError, OverflowError) as error:
         raise CheckpointError(f"{path}: cannot build its network ({first_line(error)})") from None
@@ -242,6 +262,7 @@ def load_checkpoint(
             info.architecture,
             base_width=info.base_width,
             levels=info.levels,
+            dense_levels=info.dense_levels,
         )
         model.load_state_dict(tensors, strict=True)
     except (RuntimeError, ValueError, TypeError) as error:

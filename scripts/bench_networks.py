@@ -1,18 +1,21 @@
 """The dense network, the dense network on ONNX Runtime, and the sparse network, side by side.
 
-In one run:
+In one run (``--candidate CKPT``: further sparse checkpoints beside them, e.g. one trained with
+``--dense-levels``; ``--no-onnx``: without ONNX Runtime):
 
 * forward latency at batch 1 (median over the grids and repeats), on the same test grids of
-  the paper's dataset for every way;
+  the paper's dataset for every way, the ways taking turns grid by grid so that a busy
+  machine's load falls on all of them alike; each way's ratio to the first sparse network;
 * one training step at batch 16 (RMSprop, the training loss; ONNX Runtime only infers), on the
   same 16 grids for both networks;
 * the test IoU (category mean) of each, on the test split its checkpoint records. When the two
   checkpoints record different splits (a network's seed also draws its split), each is scored
   on its own test models, and the report says so (``same_test_split``).
 
-    python scripts/bench_networks.py [--threads 2] [--json]
+    python scripts/bench_networks.py [--threads 2] [--candidate CKPT ...] [--json]
 
-Needs ``pip install onnxruntime onnx`` (the ``bench`` extra). Every figure names the CPU.
+Needs ``pip install onnxruntime onnx`` (the ``bench`` extra) unless ``--no-onnx``. Every figure
+names the CPU.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from grasp_studio.checkpoints import load_checkpoint, recorded_split
+from grasp_studio.checkpoints import CheckpointInfo, load_checkpoint, recorded_split
 from grasp_studio.dataset import GraspDataset, load_dataset
 from grasp_studio.evaluation import evaluate_probabilities
 from grasp_studio.hardware import cpu_description, describe_cpu
@@ -114,6 +117,12 @@ def _train_step_ms(model: GraspNet, data: GraspDataset, repeats: int) -> float:
     return milliseconds
 
 
+def _sparse_name(path: Path, info: CheckpointInfo) -> str:
+    """A candidate's row name: the network, its dense levels if any, and the file."""
+    dense = f", {info.dense_levels} dense levels" if info.dense_levels else ""
+    return f"{info.architecture}{dense} ({path.name}), torch fp32"
+
+
 def main() -> None:
     """Print (or emit as JSON) latency, training step and IoU for the three ways."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -121,6 +130,10 @@ def main() -> None:
     parser.add_argument(
         "--dense", type=Path, default=ROOT / "checkpoints/dense/resunet.safetensors"
     )
+    parser.add_argument(
+        "--candidate", type=Path, nargs="*", default=[], help="further sparse checkpoints"
+    )
+    parser.add_argument("--no-onnx", action="store_true", help="leave ONNX Runtime out")
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--latency-grids", type=int, default=20, help="test grids timed")
@@ -142,37 +155,49 @@ def main() -> None:
     picks = np.linspace(0, len(test) - 1, min(args.latency_grids, len(test))).astype(int)
     grids = test.occupancy[picks]
 
+    candidates = [(path, *load_checkpoint(path)) for path in args.candidate]
     with tempfile.TemporaryDirectory() as folder:
-        session = _onnx_session(dense, Path(folder), args.threads)
         ways: dict[str, tuple[Callable[[np.ndarray], np.ndarray], GraspDataset]] = {
             f"dense {dense_info.architecture}, torch fp32": (
                 partial(_torch_probabilities, dense),
                 test,
             ),
-            f"dense {dense_info.architecture}, ONNX Runtime fp32": (
+        }
+        if not args.no_onnx:
+            session = _onnx_session(dense, Path(folder), args.threads)
+            ways[f"dense {dense_info.architecture}, ONNX Runtime fp32"] = (
                 partial(_onnx_probabilities, session),
                 test,
-            ),
-            f"{sparse_info.architecture}, torch fp32": (
-                partial(_torch_probabilities, sparse),
-                sparse_test,
-            ),
-        }
+            )
+        sparse_name = f"{sparse_info.architecture}, torch fp32"
+        ways[sparse_name] = (partial(_torch_probabilities, sparse), sparse_test)
+        trained = {sparse_name: sparse}
+        for path, model, info in candidates:
+            name = _sparse_name(path, info)
+            own_test = data.subset(recorded_split(path, info, data).test)
+            ways[name] = (partial(_torch_probabilities, model), own_test)
+            trained[name] = model
+        latencies: dict[str, list[float]] = {name: [] for name in ways}
+        for grid in grids:
+            for name, (infer, _) in ways.items():
+                latencies[name].append(_median_ms(partial(infer, grid[None]), args.repeats))
         report: dict[str, Any] = {}
         for name, (infer, own_test) in ways.items():
-            latencies = [_median_ms(partial(infer, grid[None]), args.repeats) for grid in grids]
             iou = evaluate_probabilities(infer(own_test.occupancy), own_test)
             report[name] = {
-                "forward_ms_batch1": statistics.median(latencies),
+                "forward_ms_batch1": statistics.median(latencies[name]),
+                "forward_ratio_to_sparse": statistics.median(
+                    mine / theirs
+                    for mine, theirs in zip(latencies[name], latencies[sparse_name], strict=True)
+                ),
                 "test_iou": iou.mean_iou,
                 "test_iou_per_category": iou.per_category,
             }
     report[f"dense {dense_info.architecture}, torch fp32"]["train_step_ms_batch16"] = (
         _train_step_ms(dense, test, args.step_repeats)
     )
-    report[f"{sparse_info.architecture}, torch fp32"]["train_step_ms_batch16"] = _train_step_ms(
-        sparse, test, args.step_repeats
-    )
+    for name, model in trained.items():
+        report[name]["train_step_ms_batch16"] = _train_step_ms(model, test, args.step_repeats)
     cpu = cpu_description()
     result = {
         "cpu": cpu,
@@ -189,11 +214,11 @@ def main() -> None:
     print(f"{describe_cpu(cpu)}, {args.threads} threads, fp32; {len(grids)} test grids")
     if not same_split:
         print("the checkpoints record different splits: each test IoU is on its own test models")
-    print(f"{'':<44}{'forward ms':>12}{'step ms':>10}{'test IoU':>10}")
+    print(f"{'':<56}{'forward ms':>12}{'÷ sparse':>10}{'step ms':>10}{'test IoU':>10}")
     for name, row in report.items():
         step = row.get("train_step_ms_batch16")
         print(
-            f"{name:<44}{row['forward_ms_batch1']:>12.1f}"
+            f"{name:<56}{row['forward_ms_batch1']:>12.1f}{row['forward_ratio_to_sparse']:>10.2f}"
             f"{'—' if step is None else f'{step:.0f}':>10}{row['test_iou']:>10.3f}"
         )
 

@@ -103,6 +103,8 @@ def test_metadata_that_is_not_an_object_is_refused(tmp_path: Path, text: str) ->
         ({"metrics": []}, "metrics is list"),
         ({"split": {"train": [0]}}, "damaged split"),
         ({"split": "abc"}, "split is str"),
+        ({"dense_levels": 1}, "dense_levels 1 is not possible for a unet"),
+        ({"dense_levels": "1"}, "dense_levels is str"),
     ],
 )
 def test_metadata_fields_of_the_wrong_type_or_range_are_refused(
@@ -152,6 +154,25 @@ def test_a_pickle_file_is_refused(tmp_path: Path) -> None:
 
 
 @pytest.mark.skipif(not RESUNET_CHECKPOINT.exists(), reason="no shipped checkpoint yet")
+def test_dense_levels_are_recorded_and_old_checkpoints_have_none(tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    model = build_network("sparse-resunet", base_width=4, levels=2, dense_levels=1)
+    info = CheckpointInfo(architecture="sparse-resunet", base_width=4, levels=2, dense_levels=1)
+    path = save_checkpoint(tmp_path / "dense1.safetensors", model, info)
+    loaded, loaded_info = load_checkpoint(path)
+    assert loaded_info.dense_levels == 1 and loaded.dense_levels == 1  # type: ignore[attr-defined]
+    grid = torch.zeros(1, 1, 32, 32, 32)
+    grid[0, 0, 10:20, 14:18, 4:24] = 1
+    with torch.no_grad():
+        assert torch.equal(loaded(grid), model.eval()(grid))
+    # Written before the option: no field in the header, all levels sparse.
+    header = json.loads(read_checkpoint_info(RESUNET_CHECKPOINT).to_json())
+    header.pop("dense_levels")
+    assert CheckpointInfo.from_json(json.dumps(header)).dense_levels == 0
+    shipped, shipped_info = load_checkpoint(RESUNET_CHECKPOINT)
+    assert shipped_info.dense_levels == 0 and shipped.dense_levels == 0  # type: ignore[attr-defined]
+
+
 def test_shipped_checkpoint_has_its_metadata() -> None:
     info = read_checkpoint_info(RESUNET_CHECKPOINT)
     assert info.architecture == "sparse-resunet"

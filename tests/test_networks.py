@@ -165,3 +165,49 @@ def test_folded_inference_path_equals_the_layers(architecture: str) -> None:
             with torch.no_grad():
                 for parameter in model.parameters():
                     parameter.mul_(1.1)
+
+
+@pytest.mark.parametrize("dense_levels", [1, 2])
+def test_dense_levels_keep_the_weights_and_the_folded_path(dense_levels: int) -> None:
+    torch.manual_seed(0)
+    model = build_network("sparse-resunet", base_width=4, dense_levels=dense_levels)
+    sparse = build_network("sparse-resunet", base_width=4)
+    assert count_parameters(model) == count_parameters(sparse)
+    grids = torch.from_numpy(np.random.default_rng(3).random((2, 1, 32, 32, 32)) < 0.05).float()
+    model.train()
+    model(grids)
+    model.eval()
+    layers = model(grids).detach()
+    with torch.inference_mode():
+        folded = model(grids)
+    occupied = grids > 0
+    assert torch.allclose(folded[occupied], layers[occupied], atol=1e-4, rtol=1e-4)
+    assert torch.all(folded[~occupied] == EMPTY_LOGIT)
+
+
+@pytest.mark.parametrize("dense_levels", [0, 1])
+def test_context_crosses_empty_space_only_at_dense_levels(dense_levels: int) -> None:
+    # Two blocks whose 4³ cells are two apart, with only empty cells between them: a sparse
+    # bottleneck never connects them, a dense one (two 3×3×3 convolutions) does.
+    torch.manual_seed(0)
+    model = build_network("sparse-unet", base_width=4, dense_levels=dense_levels)
+    alone = torch.zeros(1, 1, 32, 32, 32)
+    alone[0, 0, 2:6, 2:6, 2:6] = 1
+    both = alone.clone()
+    both[0, 0, 18:22, 18:22, 18:22] = 1
+    for norm in model.modules():
+        if isinstance(norm, torch.nn.modules.batchnorm._BatchNorm):
+            norm.momentum = None  # one pass sets the statistics of real activations
+    model.train()(both)
+    model.eval()
+    with torch.no_grad():
+        near = alone > 0
+        changed = (model(alone)[near] - model(both)[near]).abs().max().item()
+    assert (changed > 1e-2) if dense_levels else (changed == 0.0)
+
+
+def test_dense_levels_are_refused_on_dense_networks_and_past_the_finest_level() -> None:
+    with pytest.raises(ValueError, match="dense_levels applies to the sparse networks"):
+        build_network("resunet-pre", dense_levels=1)
+    with pytest.raises(ValueError, match="dense_levels must be in"):
+        build_network("sparse-resunet", levels=3, dense_levels=4)

@@ -7,11 +7,14 @@ import pytest
 import torch
 from torch.nn import functional
 
+from grasp_studio.networks.sparse import SparsePreActivationBlock
 from grasp_studio.networks.sparse_conv import (
     DownConv3d,
     SparseVoxels,
     SubmanifoldConv3d,
     UpConv3d,
+    gather_from_every_cell,
+    spread_to_every_cell,
 )
 
 IN, OUT = 3, 5
@@ -95,3 +98,65 @@ def test_coarser_sites_are_the_parents_of_the_occupied_voxels() -> None:
     assert coarse.coordinates.tolist() == [[0, 0, 0, 0], [0, 1, 1, 0]]
     # Both fine voxels of the first parent, at child offsets 0 and 7; one of the second's.
     assert (children < 3).sum(1).tolist() == [2, 1]
+
+
+def test_every_cell_rows_are_the_flat_indices() -> None:
+    every = SparseVoxels.every_cell(2, 4)
+    assert every.n_sites == 2 * 4**3
+    assert torch.equal(every.flat_index(), torch.arange(every.n_sites))
+    assert every.coarser()[0].n_sites == 2 * 2**3
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_dense_level_is_a_dense_residual_block_with_zero_padding(seed: int) -> None:
+    # Spread the occupied sites' features over the grid, run a pre-activation block (batch
+    # norm over every cell, as a dense BatchNorm3d in training), hand the sites back: that is
+    # the dense block on the zero-filled grid, read at the sites.
+    sites = _random_sites(seed, side=4)
+    block = SparsePreActivationBlock(IN, OUT).double().train()
+    with torch.no_grad():
+        for norm in (block.first_norm, block.second_norm):
+            norm.weight.uniform_(0.5, 1.5)
+            norm.bias.normal_()
+    features = _features(sites, IN, seed)
+    spread, every = spread_to_every_cell(features, sites)
+    ours = gather_from_every_cell(block(spread, every), sites)
+
+    def norm(x: torch.Tensor, module: torch.nn.Module) -> torch.Tensor:
+        return functional.batch_norm(
+            x, None, None, module.weight, module.bias, training=True, eps=module.eps
+        )
+
+    dense_in = sites.to_dense(features)
+    x = torch.relu(norm(dense_in, block.first_norm))
+    x = functional.conv3d(x, _dense_kernel(block.first.weight, 3, transposed=False), padding=1)
+    x = torch.relu(norm(x, block.second_norm))
+    x = functional.conv3d(x, _dense_kernel(block.second.weight, 3, transposed=False), padding=1)
+    shortcut = block.shortcut.weight[:, :, None, None, None]
+    dense = x + functional.conv3d(dense_in, shortcut)
+    weights = [block.first.weight, block.second.weight, block.shortcut.weight]
+    norms = [block.first_norm.weight, block.first_norm.bias, block.second_norm.bias]
+    _compare(ours, _at_sites(dense, sites), [features, *weights, *norms])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_down_and_up_between_dense_levels_are_dense_convolutions(seed: int) -> None:
+    sites = _random_sites(seed, side=4)
+    features = _features(sites, IN, seed)
+    spread, every = spread_to_every_cell(features, sites)
+    down = DownConv3d(IN, OUT).double()
+    dense_in = sites.to_dense(features)
+    dense_down = functional.conv3d(
+        dense_in, _dense_kernel(down.weight, 2, transposed=False), stride=2
+    )
+    coarse = every.coarser()[0]
+    _compare(down(spread, every), _at_sites(dense_down, coarse), [features, down.weight])
+    up = UpConv3d(IN, OUT).double()
+    coarse_features = _features(coarse, IN, seed + 10)
+    dense_up = functional.conv_transpose3d(
+        coarse.to_dense(coarse_features),
+        _dense_kernel(up.weight, 2, transposed=True),
+        up.bias,
+        stride=2,
+    )
+    _compare(up(coarse_features, every), _at_sites(dense_up, every), [coarse_features, up.weight])

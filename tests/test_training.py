@@ -147,11 +147,28 @@ def test_damaged_state_is_one_line_naming_the_file(tiny_dataset_zip: Path, tmp_p
         ("split_seed", -1),
         ("loss", "focal"),
         ("device", "gpu"),
+        ("dense_levels", -1),
+        ("dense_levels", 4),  # the finest of the 3 levels stays sparse
     ],
 )
 def test_bad_settings_are_refused_up_front(setting: str, value: object) -> None:
     with pytest.raises(GraspStudioError, match=setting):
         TrainConfig(**{setting: value})  # type: ignore[arg-type]
+
+
+def test_resume_refuses_other_dense_levels(tiny_dataset_zip: Path, tmp_path: Path) -> None:
+    data = load_dataset(tiny_dataset_zip)
+    sparse = {"architecture": "sparse-unet", "copies_per_epoch": 1}
+    Trainer(data, _config(1, **sparse), tmp_path / "run").run()
+    trainer = Trainer(data, _config(2, **sparse, dense_levels=1), tmp_path / "run")
+    with pytest.raises(TrainingStateError, match="dense_levels 0"):
+        trainer.resume()
+
+
+def test_dense_levels_are_for_the_sparse_networks_only() -> None:
+    assert TrainConfig(dense_levels=3).dense_levels == 3
+    with pytest.raises(GraspStudioError, match="dense_levels"):
+        TrainConfig(architecture="resunet-pre", dense_levels=1)
 
 
 def test_soft_dice_matches_hand_computed_overlap() -> None:

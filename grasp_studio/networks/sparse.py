@@ -11,6 +11,15 @@ Engelcke and van der Maaten's sparse U-Net):
   the skip (U-Net, Res-U-Net) concatenated, and a block;
 * head: a linear map to one logit per site.
 
+With ``dense_levels`` = d > 0 the d coarsest levels (d = 1: the bottleneck at 4³; d = 2: 8³
+too) compute on every cell of their grid instead: the features of the occupied coarse sites are
+spread over the whole grid (zeros elsewhere), the same layers then are ordinary dense
+convolutions with zero padding, and on the way up the occupied cells are handed back to the
+finer sparse level (the only cells its transposed convolution reads). A submanifold convolution
+never passes information across empty space, nor sees the grid's border; at these levels the
+network does both, where the grid has a few hundred cells. The weights are the same tensors
+either way, so ``dense_levels`` is recorded in the checkpoint, not implied by its shapes.
+
 Only occupied voxels get a prediction: the graspable labels of the dataset are a subset of the
 occupied voxels, so an empty voxel is never graspable and its logit is :data:`EMPTY_LOGIT`.
 ``forward`` takes and returns dense grids, so the training, evaluation and prediction code is
@@ -33,13 +42,16 @@ from typing import Any
 import torch
 from torch import nn
 
+from grasp_studio.errors import GraspStudioError
 from grasp_studio.networks.base import DEFAULT_BASE_WIDTH, DEFAULT_LEVELS, PRIOR_LOGIT, GraspNet
 from grasp_studio.networks.sparse_conv import (
     DownConv3d,
     SparseVoxels,
     SubmanifoldConv3d,
     UpConv3d,
+    gather_from_every_cell,
     gather_matmul_inference,
+    spread_to_every_cell,
 )
 
 # The logit of an empty voxel: probability ~1e-13, and no loss where the label is 0.
@@ -192,10 +204,17 @@ class SparseGraspNet(GraspNet):
         base_width: int = DEFAULT_BASE_WIDTH,
         levels: int = DEFAULT_LEVELS,
         dropout: float = 0.0,
+        dense_levels: int = 0,
     ) -> None:
         super().__init__(base_width=base_width, levels=levels, dropout=dropout)
+        if not 0 <= dense_levels <= levels:
+            raise GraspStudioError(
+                f"dense_levels must be in [0, levels = {levels}] (the finest level stays "
+                f"sparse), got {dense_levels}"
+            )
         widths = self.widths
         self.dropout = dropout
+        self.dense_levels = dense_levels
         self.encoder = nn.ModuleList()
         self.down = nn.ModuleList()
         in_channels = 1
@@ -231,21 +250,31 @@ class SparseGraspNet(GraspNet):
     def forward_sparse(self, sites: SparseVoxels) -> torch.Tensor:
         """(N, 1) graspable logits at the occupied sites."""
         x = torch.ones(sites.n_sites, 1, device=sites.coordinates.device)
-        levels = [sites]
+        first_dense = self.levels + 1 - self.dense_levels  # levels + 1: none
+        levels = [sites]  # the active set each level computes on
+        handover = sites  # the occupied sites of the first dense level
         skips = []
-        for stage, down in zip(self.encoder, self.down, strict=True):
+        for level, (stage, down) in enumerate(zip(self.encoder, self.down, strict=True)):
+            if level == first_dense:
+                handover = levels[-1]
+                x, levels[-1] = spread_to_every_cell(x, handover)
             x = stage(x, levels[-1])
             skips.append(x)
             x = down(x, levels[-1])
             levels.append(levels[-1].coarser()[0])
+        if first_dense == self.levels:
+            handover = levels[-1]
+            x, levels[-1] = spread_to_every_cell(x, handover)
         x = self._channel_dropout(self.bottleneck(x, levels[-1]), levels[-1])
-        for up, stage, skip, fine in zip(
-            self.upsample, self.decoder, reversed(skips), reversed(levels[:-1]), strict=True
+        for level, up, stage, skip in zip(
+            reversed(range(self.levels)), self.upsample, self.decoder, reversed(skips), strict=True
         ):
-            x = up(x, fine)
+            if level + 1 == first_dense:
+                x = gather_from_every_cell(x, handover)
+            x = up(x, levels[level])
             if self.uses_skips:
                 x = torch.cat([x, skip], dim=1)
-            x = stage(x, fine)
+            x = stage(x, levels[level])
         return self.head(x)
 
     def forward(self, occupancy: torch.Tensor) -> torch.Tensor:

@@ -12,6 +12,11 @@ Three layers, as in Graham & van der Maaten's submanifold sparse convolutional n
 * :class:`DownConv3d`: 2×2×2, stride 2; a coarse site is active when any of its 8 children is;
 * :class:`UpConv3d`: its transpose, back onto the finer level's active sites.
 
+At the coarse levels a network may compute densely instead: :func:`spread_to_every_cell` puts
+the sites' features on every cell of the grid (:meth:`SparseVoxels.every_cell`), where the same
+layers are ordinary dense convolutions with zero padding, and :func:`gather_from_every_cell`
+hands the occupied cells back.
+
 Each is one gather of the neighbours' features into a (sites, offsets × channels) matrix and one
 matrix product with the weights ("gather-GEMM"); a missing neighbour points at an appended zero
 row. One large product per layer keeps the arithmetic efficient at these sizes; spconv 2.3's
@@ -127,6 +132,17 @@ class SparseVoxels:
                 self._as_tensor(slot),
             )
         return self._children
+
+    @classmethod
+    def every_cell(
+        cls, batch_size: int, resolution: int, device: torch.device | str = "cpu"
+    ) -> SparseVoxels:
+        """Every cell of ``batch_size`` grids of side ``resolution`` active, in row-major order,
+        so a cell's row is its :meth:`flat_index`. A submanifold convolution on this set is a
+        dense convolution with zero padding."""
+        cells = np.indices((batch_size, resolution, resolution, resolution), dtype=np.int64)
+        coordinates = np.ascontiguousarray(cells.reshape(4, -1).T)
+        return cls(torch.from_numpy(coordinates).to(device), resolution, batch_size)
 
     def to_dense(self, features: torch.Tensor, *, fill: float = 0.0) -> torch.Tensor:
         """Scatter (N, C) features into a dense (B, C, R, R, R) grid, ``fill`` elsewhere."""
@@ -294,3 +310,20 @@ class UpConv3d(nn.Module):
         """(N, out) features at ``fine_sites`` for (M, in) features at its coarser level."""
         _, _, slot = fine_sites.coarser()
         return _children_to_parents(coarse_features, self.weight, slot) + self.bias
+
+
+def spread_to_every_cell(
+    features: torch.Tensor, sites: SparseVoxels
+) -> tuple[torch.Tensor, SparseVoxels]:
+    """The sites' (N, C) features on every cell of their grids, zeros at the inactive cells,
+    with that active set (:meth:`SparseVoxels.every_cell`): from here on the layers compute
+    densely, so context crosses empty space."""
+    every = SparseVoxels.every_cell(sites.batch_size, sites.resolution, sites.coordinates.device)
+    spread = features.new_zeros(every.n_sites, features.shape[1])
+    return spread.index_copy(0, sites.flat_index(), features), every
+
+
+def gather_from_every_cell(features: torch.Tensor, sites: SparseVoxels) -> torch.Tensor:
+    """The rows of ``sites`` from features on every cell of their grids: the inverse of
+    :func:`spread_to_every_cell` on the sites, the hand-back to the sparse levels."""
+    return features.index_select(0, sites.flat_index())

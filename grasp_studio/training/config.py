@@ -12,7 +12,13 @@ from typing import Annotated, Literal, get_args
 import tyro
 
 from grasp_studio.errors import GraspStudioError
-from grasp_studio.networks import ARCHITECTURES, MAX_LEVELS, Architecture, Precision
+from grasp_studio.networks import (
+    ARCHITECTURES,
+    MAX_LEVELS,
+    SPARSE_ARCHITECTURES,
+    Architecture,
+    Precision,
+)
 
 Loss = Literal["bce", "bce+dice"]
 
@@ -33,6 +39,9 @@ class TrainConfig:
         base_width: Channels of the first stage.
         levels: Down-sampling stages.
         dropout: Channel dropout after the bottleneck (0: none, as the paper describes).
+        dense_levels: Sparse networks: how many of the coarsest levels compute on every cell
+            of their grid, so that context crosses empty space (0: none, the shipped networks;
+            1: the bottleneck; 2: the bottleneck and the level above; the finest stays sparse).
         seed: Seeds the split (unless ``split_seed`` is set), the augmentation and the weights.
         split_seed: Seeds the train/val/test split instead of ``seed`` (None: ``seed``). With
             it a recipe can be rerun on the same split with other weights and augmentation,
@@ -72,6 +81,7 @@ class TrainConfig:
     base_width: int = 16
     levels: int = 3
     dropout: float = 0.3
+    dense_levels: int = 0
     seed: int = 0
     split_seed: Annotated[
         int | None, tyro.conf.arg(metavar="INT", help_behavior_hint="(default: --seed)")
@@ -110,6 +120,13 @@ class TrainConfig:
             ("base_width", self.base_width >= 1, "at least 1"),
             ("levels", 1 <= self.levels <= MAX_LEVELS, f"in [1, {MAX_LEVELS}]"),
             ("dropout", 0 <= self.dropout < 1, "in [0, 1)"),
+            (
+                "dense_levels",
+                0
+                <= self.dense_levels
+                <= (self.levels if self.architecture in SPARSE_ARCHITECTURES else 0),
+                "in [0, levels] for a sparse network, 0 for a dense one",
+            ),
             ("split_seed", self.split_seed is None or self.split_seed >= 0, "None or >= 0"),
             ("folds", self.folds == 0 or self.folds >= 2, "0 or at least 2"),
             ("fold", self.folds == 0 or 0 <= self.fold < self.folds, "in [0, folds)"),

@@ -73,6 +73,7 @@ RESUME_FIELDS = (
     "base_width",
     "levels",
     "dropout",
+    "dense_levels",
     "seed",
 )
 
@@ -171,6 +172,7 @@ class Trainer:
             base_width=config.base_width,
             levels=config.levels,
             dropout=config.dropout,
+            dense_levels=config.dense_levels,
         )
         # The sparse kernels run in fp32: their gathers gain nothing from bf16.
         self.bf16 = not self.model.sparse and use_bf16(self.device, config.precision)  # type: ignore[arg-type]
@@ -221,8 +223,8 @@ class Trainer:
         """
         model, info = load_checkpoint(path)
         config = self.config
-        ours = (config.architecture, config.base_width, config.levels)
-        theirs = (info.architecture, info.base_width, info.levels)
+        ours = (config.architecture, config.base_width, config.levels, config.dense_levels)
+        theirs = (info.architecture, info.base_width, info.levels, info.dense_levels)
         if theirs != ours:
             raise CheckpointError(f"{path} holds a {theirs} network; this run trains {ours}")
         if info.data_sha256 != self.data.sha256 or info.split != self.split.to_dict():
@@ -347,6 +349,7 @@ class Trainer:
             architecture=self.config.architecture,
             base_width=self.config.base_width,
             levels=self.config.levels,
+            dense_levels=self.config.dense_levels,
             split=self.split.to_dict(),
             data_sha256=self.data.sha256,
             data_source=Path(self.data.source).name,
