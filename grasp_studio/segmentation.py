@@ -2,10 +2,12 @@
 
 1. **Table removal.** Points within ``table_margin`` of the table plane (or below it), and
    points outside the workspace square, are dropped (label -1).
-2. **Clustering.** ``"voxels"`` (default): Euclidean clustering on a voxel grid, the points'
-   occupied cells of edge ``voxel`` joined when they touch (26-neighbourhood), i.e. two points
-   are in one segment when a chain of occupied cells links them; ``"dbscan"``: scikit-learn's
-   DBSCAN with ``dbscan_eps``. Segments of fewer than ``min_points`` points are noise (-1).
+2. **Clustering** on a grid of cells of edge ``voxel`` (26-neighbourhood):
+   ``"regions"`` (default): smooth convex patches merged where most of the boundary between
+   them is convex (:func:`_region_clusters`); ``"convex"``: touching cells joined unless they
+   meet in a concave crease; ``"voxels"``: touching cells joined, i.e. two points are in one
+   segment when a chain of occupied cells links them; ``"dbscan"``: scikit-learn's DBSCAN with
+   ``dbscan_eps``. Segments of fewer than ``min_points`` points are noise (-1).
 
 Segments are numbered by size, largest first. :func:`segments_from_ids` turns the simulator's
 own per-point body ids into the same record (the ``true`` segmentation ablation).
@@ -22,7 +24,7 @@ from scipy import ndimage
 
 from grasp_studio.errors import GraspStudioError
 
-ClusterMethod = Literal["convex", "voxels", "dbscan"]
+ClusterMethod = Literal["regions", "convex", "voxels", "dbscan"]
 # The 13 forward neighbours of a cell in its 26-neighbourhood (each pair of cells once).
 _FORWARD = np.array(
     [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) > (0, 0, 0)]
@@ -34,7 +36,8 @@ class SegmentationConfig:
     """Settings of :func:`segment_scene`.
 
     Attributes:
-        method: ``"convex"`` (touching cells joined unless they meet in a concave crease),
+        method: ``"regions"`` (smooth convex patches merged by a vote over their boundary),
+            ``"convex"`` (touching cells joined unless they meet in a concave crease),
             ``"voxels"`` (touching cells joined) or ``"dbscan"``.
         voxel: Cell edge (m) of the voxel clustering: points further apart than about one cell
             (and no chain of points between them) fall in different segments.
@@ -43,24 +46,37 @@ class SegmentationConfig:
             are joined whatever the shape (a smooth surface, a noisy normal).
         concave_tolerance: ``"convex"``: how concave (the cosine-like measure
             ``(n_a - n_b)·(x_a - x_b) / |x_a - x_b|``) a joint may be and still join.
+        region_deg: ``"regions"``: most a pair's normals may differ within one patch.
+        region_tolerance: ``"regions"``: how concave a joint within one patch may be.
+        small_region: ``"regions"``: patches of fewer cells join their best neighbour.
+        boundary_vote: ``"regions"``: share of the cell pairs between two patches that must
+            pass the ``"convex"`` test for the two to merge.
+        min_boundary: ``"regions"``: fewest touching cell pairs by which two patches merge.
+        small_segment: ``"regions"``: segments of fewer cells join their best neighbour.
         min_points: Fewest points a segment keeps; smaller ones are noise.
         table_margin: Points lower than this above the table plane are the table (m).
         workspace: Side of the square around the table centre kept (m); None keeps all.
     """
 
-    method: ClusterMethod = "convex"
+    method: ClusterMethod = "regions"
     voxel: float = 0.004
     crease_deg: float = 25.0
     concave_tolerance: float = 0.15
+    region_deg: float = 20.0
+    region_tolerance: float = 0.05
+    small_region: int = 8
+    boundary_vote: float = 0.85
+    min_boundary: int = 3
+    small_segment: int = 40
     dbscan_eps: float = 0.006
     min_points: int = 30
     table_margin: float = 0.003
     workspace: float | None = 0.30
 
     def __post_init__(self) -> None:
-        if self.method not in ("convex", "voxels", "dbscan"):
+        if self.method not in ("regions", "convex", "voxels", "dbscan"):
             raise GraspStudioError(
-                f"clustering must be convex, voxels or dbscan, got {self.method!r}"
+                f"clustering must be regions, convex, voxels or dbscan, got {self.method!r}"
             )
         if not (self.voxel > 0 and self.dbscan_eps > 0 and self.min_points >= 1):
             raise GraspStudioError("voxel and dbscan_eps must be positive, min_points ≥ 1")
@@ -121,11 +137,13 @@ def cluster_points(
 ) -> np.ndarray:
     """(N,) raw cluster id of every point (ids arbitrary, no size filter).
 
-    ``viewpoints`` (N, 3): where the camera that saw each point stood; ``"convex"`` needs
-    them to orient the normals (without them it clusters as ``"voxels"``).
+    ``viewpoints`` (N, 3): where the camera that saw each point stood; ``"regions"`` and
+    ``"convex"`` need them to orient the normals (without them they cluster as ``"voxels"``).
     """
     if len(points) == 0:
         return np.zeros(0, dtype=np.int64)
+    if config.method == "regions" and viewpoints is not None:
+        return _region_clusters(points, viewpoints, config)
     if config.method == "convex" and viewpoints is not None:
         return _convex_clusters(points, viewpoints, config)
     if config.method == "dbscan":
@@ -154,7 +172,8 @@ def segment_scene(
         points: (N, 3) the scene cloud, world metres.
         table_z: Height of the table plane.
         config: Settings.
-        viewpoints: (N, 3) the camera position each point was seen from (``"convex"``).
+        viewpoints: (N, 3) the camera position each point was seen from (``"regions"``,
+            ``"convex"``).
 
     Raises:
         GraspStudioError: points that are not an (N, 3) array of finite numbers.
@@ -207,20 +226,34 @@ def _checked(points: np.ndarray) -> np.ndarray:
     return array
 
 
-def _convex_clusters(
+@dataclass
+class _CellGraph:
+    """The occupied cells of the voxel grid and their touching pairs.
+
+    Attributes:
+        cell_of: (N,) cell of each point; n: number of cells.
+        a, b: (E,) the two cells of each touching pair (26-neighbourhood, each pair once).
+        joined: (E,) the pair's normals are within ``crease_deg``, or its joint is convex within
+            ``concave_tolerance`` (the ``"convex"`` test).
+        strong: (E,) within ``region_deg`` and convex within ``region_tolerance``.
+    """
+
+    cell_of: np.ndarray
+    n: int
+    a: np.ndarray
+    b: np.ndarray
+    joined: np.ndarray
+    strong: np.ndarray
+
+
+def _cell_graph(
     points: np.ndarray, viewpoints: np.ndarray, config: SegmentationConfig
-) -> np.ndarray:
-    """Cells of the voxel grid joined to a touching cell unless the two meet in a crease.
+) -> _CellGraph:
+    """The cells, their touching pairs and the tests on each pair.
 
     Each occupied cell gets the mean of its points and a normal: the least-variance direction
-    of the points in its 3×3×3 block of cells, turned towards the cameras that saw them. Two
-    touching cells join when their normals are within ``crease_deg`` or their joint is convex
-    (``(n_a - n_b)·(x_a - x_b) ≥ -concave_tolerance · |x_a - x_b|``): one object's faces meet
-    in convex edges, two objects that touch meet in a concave crease.
+    of the points in its 3×3×3 block of cells, turned towards the cameras that saw them.
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     cells = np.floor((points - points.min(axis=0)) / config.voxel).astype(np.int64) + 1
     shape = tuple(int(v) for v in cells.max(axis=0) + 2)
     flat = np.ravel_multi_index(cells.T, shape)
@@ -269,11 +302,90 @@ def _convex_clusters(
     )
     flip = np.einsum("ij,ij->i", normals, view - cell_mean) < 0
     normals[flip] *= -1.0
-    smooth = np.einsum("ij,ij->i", normals[a], normals[b]) >= np.cos(np.radians(config.crease_deg))
+    cosine = np.einsum("ij,ij->i", normals[a], normals[b])
     step = cell_mean[a] - cell_mean[b]
     length = np.maximum(np.linalg.norm(step, axis=1), 1e-9)
     convexity = np.einsum("ij,ij->i", normals[a] - normals[b], step) / length
-    joined = smooth | (convexity >= -config.concave_tolerance)
-    graph = coo_matrix((np.ones(int(joined.sum())), (a[joined], b[joined])), shape=(n, n))
-    _, component = connected_components(graph, directed=False)
-    return component[cell_of].astype(np.int64)
+    joined = (cosine >= np.cos(np.radians(config.crease_deg))) | (
+        convexity >= -config.concave_tolerance
+    )
+    strong = (cosine >= np.cos(np.radians(config.region_deg))) & (
+        convexity >= -config.region_tolerance
+    )
+    return _CellGraph(cell_of, n, a, b, joined, strong)
+
+
+def _components(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(n,) connected component of each of ``n`` nodes under the edges ``a``–``b``."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    graph = coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n))
+    return np.asarray(connected_components(graph, directed=False)[1], dtype=np.int64)
+
+
+def _convex_clusters(
+    points: np.ndarray, viewpoints: np.ndarray, config: SegmentationConfig
+) -> np.ndarray:
+    """Cells of the voxel grid joined to a touching cell unless the two meet in a crease.
+
+    Two touching cells join when their normals are within ``crease_deg`` or their joint is
+    convex (``(n_a - n_b)·(x_a - x_b) ≥ -concave_tolerance · |x_a - x_b|``): one object's faces
+    meet in convex edges, two objects that touch meet in a concave crease.
+    """
+    g = _cell_graph(points, viewpoints, config)
+    return _components(g.n, g.a[g.joined], g.b[g.joined])[g.cell_of]
+
+
+def _boundaries(
+    group: np.ndarray, g: _CellGraph
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every pair of touching groups: ``(first, second, touching cell pairs, joined ones)``."""
+    ga, gb = group[g.a], group[g.b]
+    across = ga != gb
+    low, high = np.minimum(ga[across], gb[across]), np.maximum(ga[across], gb[across])
+    keys, inverse = np.unique(low * g.n + high, return_inverse=True)
+    total = np.bincount(inverse, minlength=len(keys))
+    joined = np.bincount(inverse, weights=g.joined[across].astype(np.float64), minlength=len(keys))
+    return keys // g.n, keys % g.n, total, joined
+
+
+def _absorb_small(group: np.ndarray, g: _CellGraph, small: int) -> np.ndarray:
+    """Groups of fewer than ``small`` cells join the one neighbour they share the most joined
+    cell pairs with (one neighbour only: a small patch between two objects bridges neither)."""
+    size = np.bincount(group, minlength=g.n)
+    first, second, _, joined = _boundaries(group, g)
+    own = np.concatenate([first, second])
+    other = np.concatenate([second, first])
+    weight = np.concatenate([joined, joined])
+    pick = (size[own] < small) & (weight > 0)
+    own, other, weight = own[pick], other[pick], weight[pick]
+    # Per small group its best neighbour: most joined pairs, then the larger, then the lower id.
+    order = np.lexsort((other, -size[other], -weight, own))
+    own, other = own[order], other[order]
+    best = np.r_[True, own[1:] != own[:-1]] if len(own) else np.zeros(0, dtype=bool)
+    return _components(g.n, own[best], other[best])[group]
+
+
+def _region_clusters(
+    points: np.ndarray, viewpoints: np.ndarray, config: SegmentationConfig
+) -> np.ndarray:
+    """Smooth convex regions merged where most of their boundary is convex (LCCP-like).
+
+    1. Regions: cells joined by *strong* pairs only (normals within ``region_deg`` and convex
+       within ``region_tolerance``): patches of one surface.
+    2. Regions of fewer than ``small_region`` cells join their best neighbour.
+    3. Two regions merge when at least ``boundary_vote`` of the touching cell pairs between
+       them pass the ``"convex"`` test (and at least ``min_boundary`` pairs touch). The vote
+       is over the whole boundary, so a few convex-looking pairs along the crease between two
+       objects no longer join them, as one chain of pairs does in ``"convex"``.
+    4. Segments of fewer than ``small_segment`` cells join their best neighbour.
+    """
+    g = _cell_graph(points, viewpoints, config)
+    region = _components(g.n, g.a[g.strong], g.b[g.strong])
+    region = _absorb_small(region, g, config.small_region)
+    first, second, total, joined = _boundaries(region, g)
+    merge = (joined >= config.boundary_vote * total) & (total >= config.min_boundary)
+    segment = _components(g.n, first[merge], second[merge])[region]
+    segment = _absorb_small(segment, g, config.small_segment)
+    return segment[g.cell_of]
