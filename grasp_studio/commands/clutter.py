@@ -15,6 +15,7 @@ from grasp_studio.commands import DEFAULT_CHECKPOINT, JsonFlag
 from grasp_studio.errors import GraspStudioError
 from grasp_studio.planner import Method
 from grasp_studio.safe_files import atomic_write_text
+from grasp_studio.segmentation import ClusterMethod
 
 if TYPE_CHECKING:
     from grasp_studio.simulation import ClutterConfig, RoundResult
@@ -37,8 +38,9 @@ class ClutterOptions:
         planner: paper, improved or learned (as for trials).
         segmentation: clusters (table removal and clustering of the cloud) or true (the
             simulator's segmentation, an ablation).
-        clustering: convex (touching cells of a 4 mm grid joined unless they meet in a
-            concave crease), voxels (touching cells joined) or dbscan.
+        clustering: regions (smooth convex patches of a 4 mm grid, merged where most of the
+            boundary between two is convex), convex (touching cells joined unless they meet
+            in a concave crease), voxels (touching cells joined) or dbscan.
         denoise: Clean each segment's points before voxelizing, as trials do.
         shake: Shake each lifted object, as trials do (VGN does not).
         plan_all: Plan every segment before choosing (default: highest first, stopping at
@@ -66,7 +68,7 @@ class ClutterOptions:
     seed: int = 0
     planner: Method = "improved"
     segmentation: Literal["clusters", "true"] = "clusters"
-    clustering: Literal["convex", "voxels", "dbscan"] = "convex"
+    clustering: ClusterMethod = "regions"
     denoise: bool = False
     shake: bool = True
     plan_all: bool = False
