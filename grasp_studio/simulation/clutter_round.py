@@ -51,7 +51,7 @@ from grasp_studio.simulation.perception import render_points
 from grasp_studio.simulation.trial_config import TrialConfig
 
 if TYPE_CHECKING:
-    from grasp_studio.grasp import Grasp
+    from grasp_studio.grasp import Grasp, GripperSpec
     from grasp_studio.objects import GraspObject
     from grasp_studio.predict import Predictor
     from grasp_studio.simulation.scene import CollisionModel
@@ -433,14 +433,30 @@ def _why(options: list[SegmentOption], chosen: int) -> str:
     )
 
 
-def _target_of(ids: np.ndarray, labels: np.ndarray, segment: int) -> int:
-    """The body most of the segment's points belong to (for judging only)."""
-    segment_ids = ids[labels == segment]
-    segment_ids = segment_ids[segment_ids >= 0]
-    if len(segment_ids) == 0:
-        return -1
-    values, counts = np.unique(segment_ids, return_counts=True)
-    return int(values[np.argmax(counts)])
+def _target_of(decision: Decision, ids: np.ndarray, gripper: GripperSpec) -> int:
+    """The body the chosen grasp closes on (for judging only): the one with the most scene
+    points between the finger pads, else the body most of the segment's points belong to.
+
+    A segment may hold two objects; the grasp then closes on one of them, and the attempt is
+    judged on that one, as VGN judges a grasp on whatever it holds.
+    """
+    option = decision.options[decision.chosen]
+    grasp = option.grasp
+    assert grasp is not None
+    local = (decision.points - grasp.position) @ grasp.rotation()
+    between = (
+        (np.abs(local[:, 0]) <= gripper.finger_width / 2)
+        & (np.abs(local[:, 1]) <= grasp.width / 2)
+        & (local[:, 2] >= -gripper.finger_depth)
+        & (local[:, 2] <= 0.0)
+    )
+    for chosen in (between, decision.labels == option.segment):
+        candidates = ids[chosen]
+        candidates = candidates[candidates >= 0]
+        if len(candidates):
+            values, counts = np.unique(candidates, return_counts=True)
+            return int(values[np.argmax(counts)])
+    return -1
 
 
 def run_round(
@@ -493,7 +509,7 @@ def run_round(
             if decision.grasp is None:
                 end, last = "no_grasp", _light(decision, keep_decisions)
                 break
-            target_id = _target_of(ids, decision.labels, decision.options[decision.chosen].segment)
+            target_id = _target_of(decision, ids, trial.gripper)
             target = next((o for o in scene.objects if o.body.body_id == target_id), None)
             world.body = (target or scene.objects[0]).body
             world.recorder.phase(f"attempt {len(attempts) + 1}")
