@@ -2,11 +2,13 @@
 
 The planner plans on one object's points. In a cluttered scene its grasp must also keep the
 gripper off every other object: :func:`choose_clear_of_scene` walks the plan's feasible paths
-from the lowest score up (the planner's own order: its chosen path first) and keeps the first
-whose gripper clears the rest of the scene. Per path, in order, the first failure is its reason:
+in the planner's own order (its chosen path first, then from the lowest score up; for the
+learned method from the highest predicted success down) and keeps the first whose gripper
+clears the rest of the scene. Per path, in order, the first failure is its reason:
 
 1. the planner's own clearance check against the object's voxels, for paths other than the one
-   it chose (the improved method's ``clearance_check``; its reason names as in the planner);
+   it chose (the improved method's ``clearance_check``, and always for the learned method;
+   its reason names as in the planner);
 2. ``fingers_hit_neighbour``: at the grasp pose the fingers or the palm overlap an obstacle;
 3. ``approach_hits_neighbour``: the gripper's boxes swept back to the pre-grasp overlap one;
 4. ``gripper_hits_table``: a corner of the boxes at the grasp or the pre-grasp lies below the
@@ -155,13 +157,20 @@ def choose_clear_of_scene(
     """
     feasible = np.argwhere((plan.reasons == FEASIBLE) & np.isfinite(plan.scores))
     order = np.argsort(plan.scores[feasible[:, 0], feasible[:, 1]], kind="stable")
+    if plan.method == "learned" and plan.success.size:
+        # The learned method's order: predicted success, highest first.
+        predicted = plan.success[feasible[:, 0], feasible[:, 1]]
+        order = np.argsort(-np.nan_to_num(predicted, nan=-1.0), kind="stable")
     # The planner's choice first: it passed the planner's clearance check already.
     ranked = [(plan.chosen_candidate, plan.chosen_path)] + [
         (int(c), int(p))
         for c, p in feasible[order]
         if (c, p) != (plan.chosen_candidate, plan.chosen_path)
     ]
-    own_check = plan.method == "improved" and plan.config.clearance_check
+    # The learned method clearance-checks only the paths up to its choice.
+    own_check = plan.method == "learned" or (
+        plan.method == "improved" and plan.config.clearance_check
+    )
     rejected: list[tuple[int, int, str]] = []
     for candidate, path in ranked[: config.max_paths]:
         grasp = plan.path_grasp(candidate, path)
