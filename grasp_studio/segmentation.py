@@ -227,7 +227,7 @@ def _checked(points: np.ndarray) -> np.ndarray:
 
 
 @dataclass
-class _CellGraph:
+class CellGraph:
     """The occupied cells of the voxel grid and their touching pairs.
 
     Attributes:
@@ -248,7 +248,7 @@ class _CellGraph:
 
 def _cell_graph(
     points: np.ndarray, viewpoints: np.ndarray, config: SegmentationConfig
-) -> _CellGraph:
+) -> CellGraph:
     """The cells, their touching pairs and the tests on each pair.
 
     Each occupied cell gets the mean of its points and a normal: the least-variance direction
@@ -312,7 +312,7 @@ def _cell_graph(
     strong = (cosine >= np.cos(np.radians(config.region_deg))) & (
         convexity >= -config.region_tolerance
     )
-    return _CellGraph(cell_of, n, a, b, joined, strong)
+    return CellGraph(cell_of, n, a, b, joined, strong)
 
 
 def _components(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -338,7 +338,7 @@ def _convex_clusters(
 
 
 def _boundaries(
-    group: np.ndarray, g: _CellGraph
+    group: np.ndarray, g: CellGraph
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Every pair of touching groups: ``(first, second, touching cell pairs, joined ones)``."""
     ga, gb = group[g.a], group[g.b]
@@ -350,7 +350,7 @@ def _boundaries(
     return keys // g.n, keys % g.n, total, joined
 
 
-def _absorb_small(group: np.ndarray, g: _CellGraph, small: int) -> np.ndarray:
+def _absorb_small(group: np.ndarray, g: CellGraph, small: int) -> np.ndarray:
     """Groups of fewer than ``small`` cells join the one neighbour they share the most joined
     cell pairs with (one neighbour only: a small patch between two objects bridges neither)."""
     size = np.bincount(group, minlength=g.n)
@@ -382,10 +382,14 @@ def _region_clusters(
     4. Segments of fewer than ``small_segment`` cells join their best neighbour.
     """
     g = _cell_graph(points, viewpoints, config)
+    return merged_regions(g, config)[g.cell_of]
+
+
+def merged_regions(g: CellGraph, config: SegmentationConfig) -> np.ndarray:
+    """(n,) segment of each cell of ``g`` (steps 1–4 of :func:`_region_clusters`)."""
     region = _components(g.n, g.a[g.strong], g.b[g.strong])
     region = _absorb_small(region, g, config.small_region)
     first, second, total, joined = _boundaries(region, g)
     merge = (joined >= config.boundary_vote * total) & (total >= config.min_boundary)
     segment = _components(g.n, first[merge], second[merge])[region]
-    segment = _absorb_small(segment, g, config.small_segment)
-    return segment[g.cell_of]
+    return _absorb_small(segment, g, config.small_segment)

@@ -113,7 +113,7 @@ def _box_surface(centre: tuple[float, float, float], half: float, n: int = 1500)
     return points + np.array(centre) + np.array([0.0, 0.0, half])
 
 
-@pytest.mark.parametrize("method", ["convex", "voxels", "dbscan"])
+@pytest.mark.parametrize("method", ["regions", "convex", "voxels", "dbscan"])
 def test_clustering_splits_two_objects_and_keeps_one_whole(method: str) -> None:
     config = SegmentationConfig(method=method)  # type: ignore[arg-type]
     table = np.column_stack(
