@@ -7,7 +7,8 @@ import numpy as np
 
 from grasp_studio.grasp import FRANKA_LIKE, Grasp
 from grasp_studio.segmentation import CellGraph, SegmentationConfig, _components, merged_regions
-from grasp_studio.simulation.clutter_round import Decision, SegmentOption, _target_of
+from grasp_studio.simulation.clutter_decision import Decision, SegmentOption
+from grasp_studio.simulation.clutter_round import _target_of
 
 
 def _chain(first: int, n: int) -> tuple[list[int], list[int]]:

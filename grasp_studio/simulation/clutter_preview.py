@@ -8,7 +8,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from grasp_studio.simulation.clutter_round import ClutterConfig, Decision, SceneWorld, decide
+from grasp_studio.simulation.clutter_decision import Decision, decide
+from grasp_studio.simulation.clutter_round import ClutterConfig, SceneWorld
 from grasp_studio.simulation.clutter_scene import build_scene
 
 if TYPE_CHECKING:

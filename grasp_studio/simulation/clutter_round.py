@@ -3,14 +3,9 @@
 A round: build the seeded scene (:mod:`~grasp_studio.simulation.clutter_scene`), then repeat:
 
 1. **Perceive** the whole table with the trials' cameras.
-2. **Decide** (timed: ``decision_ms``, the scene cloud to the chosen grasp): split the cloud
-   into segments (:mod:`grasp_studio.segmentation`; ``segmentation="true"`` reads the
-   simulator's ids instead, an ablation); per segment voxelize, predict and plan
-   (:func:`~grasp_studio.pipeline.run_pipeline`), then keep the plan's best grasp whose gripper
-   clears the rest of the scene (:mod:`~grasp_studio.planner.scene_clearance`).
-   Segments are planned highest first; of their grasps the one with the most clearance wins,
-   clearances beyond ``clearance_cap`` counting as equal (then the higher object wins), so
-   planning stops at the first grasp clear by the cap (``plan_all`` plans every segment).
+2. **Decide** (:mod:`~grasp_studio.simulation.clutter_decision`, timed: ``decision_ms``, the
+   scene cloud to the chosen grasp): segment the cloud, plan the segments, keep a grasp whose
+   gripper clears the rest of the scene.
 3. **Execute** it as a trial does (approach, close, lift, hold, shake); a held object is taken
    out (its body removed, as if dropped off the table); objects pushed out of the workspace
    are removed too.
@@ -23,23 +18,19 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from grasp_studio.denoise import DenoiseConfig
-from grasp_studio.pipeline import PipelineConfig, run_pipeline
 from grasp_studio.planner import (
     Method,
     PlannerConfig,
     SceneCheckConfig,
-    choose_clear_of_scene,
-    obstacle_points,
-    plan_on_voxels,
 )
-from grasp_studio.predict import NonFiniteOutputError
-from grasp_studio.segmentation import SegmentationConfig, segment_scene, segments_from_ids
+from grasp_studio.segmentation import SegmentationConfig
+from grasp_studio.simulation.clutter_decision import Decision, SegmentOption, decide
 from grasp_studio.simulation.clutter_scene import (
     ClutterScene,
     SceneConfig,
@@ -47,11 +38,10 @@ from grasp_studio.simulation.clutter_scene import (
     remove_outside,
 )
 from grasp_studio.simulation.execute import World, execute
-from grasp_studio.simulation.perception import render_points
 from grasp_studio.simulation.trial_config import TrialConfig
 
 if TYPE_CHECKING:
-    from grasp_studio.grasp import Grasp, GripperSpec
+    from grasp_studio.grasp import GripperSpec
     from grasp_studio.objects import GraspObject
     from grasp_studio.predict import Predictor
     from grasp_studio.simulation.scene import CollisionModel
@@ -95,6 +85,7 @@ class ClutterConfig:
         clearance_cap: Clearance (m) beyond which more clearance does not make a grasp better.
         plan_all: Plan every segment; False (default) plans them highest first and stops at
             the first grasp clear by ``clearance_cap`` (no later one could rank higher).
+        defer_below: Segments of fewer points are planned after all the others.
     """
 
     scene: SceneConfig = field(default_factory=SceneConfig)
@@ -105,75 +96,7 @@ class ClutterConfig:
     max_failures: int = 2
     clearance_cap: float = 0.02
     plan_all: bool = False
-
-
-@dataclass
-class SegmentOption:
-    """One segment's outcome in one decision.
-
-    Attributes:
-        segment: Segment number; n_points: its points.
-        grasp: Its grasp that clears the scene, or None.
-        clearance: That grasp's clearance (m).
-        reason: Why it has no grasp (the planner's error or ``blocked_by_scene``), else "".
-        rejected: Paths the scene check rejected, by reason.
-        source: What the plan stood on (``learned``, ``fallback``, ``geometry``).
-        top_z: Highest point of the segment.
-        pipeline: The pipeline record (kept for the studio; dropped from logs).
-        choice: The scene check's record (kept for the studio).
-    """
-
-    segment: int
-    n_points: int
-    grasp: Grasp | None
-    clearance: float
-    reason: str
-    rejected: dict[str, int]
-    source: str
-    top_z: float
-    pipeline: Any = None
-    choice: Any = None
-
-    def rank(self, cap: float) -> tuple[float, float]:
-        """Sort key, best first (module docstring)."""
-        return (-min(self.clearance, cap), -self.top_z)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "segment": self.segment,
-            "n_points": self.n_points,
-            "grasp": None if self.grasp is None else self.grasp.to_dict(),
-            "clearance": None if not math.isfinite(self.clearance) else self.clearance,
-            "reason": self.reason,
-            "rejected": self.rejected,
-            "source": self.source,
-            "top_z": self.top_z,
-        }
-
-
-@dataclass
-class Decision:
-    """One perception → grasp decision of a round.
-
-    Attributes:
-        points: (N, 3) the scene cloud; labels: (N,) its segments (-1: table, noise).
-        options: Every segment's option; chosen: index of the chosen one (-1: none).
-        why: One line on why it was chosen.
-        timings: ``render_ms``, ``segment_ms``, ``plan_ms`` (all segments planned),
-            ``decision_ms`` (segment and plan, wall clock) and ``decision_cpu_ms`` (the same in
-            this process's CPU time: a shared machine's wall clock also counts waiting).
-    """
-
-    points: np.ndarray
-    labels: np.ndarray
-    options: list[SegmentOption]
-    chosen: int
-    why: str
-    timings: dict[str, float]
-
-    @property
-    def grasp(self) -> Grasp | None:
-        return None if self.chosen < 0 else self.options[self.chosen].grasp
+    defer_below: int = 150
 
 
 @dataclass
@@ -275,162 +198,6 @@ class SceneWorld(World):
             math.nan if gripper is None else gripper.opening(),
             np.full(7, np.nan),
         )
-
-
-def decide(
-    world: SceneWorld,
-    predictor: Predictor,
-    config: ClutterConfig,
-    seed: int,
-) -> tuple[Decision, np.ndarray]:
-    """Perceive the scene and choose its grasp; also returns the points' true body ids."""
-    trial = config.trial
-    tick = time.perf_counter()
-    points, ids, views = render_points(world.client, trial.cameras, table_z=trial.table_z)
-    ids = np.where(ids == world.table, -1, ids)
-    # Where each point was seen from: the convex clustering turns its normals to the cameras.
-    viewpoints = np.repeat([v.eye for v in views], [v.n_points for v in views], axis=0)
-    render_ms = (time.perf_counter() - tick) * 1e3
-    start, cpu_start = time.perf_counter(), time.process_time()
-    if config.segmentation == "true":
-        segmentation = segments_from_ids(
-            points, ids, table_z=trial.table_z, config=config.segmenter
-        )
-    else:
-        segmentation = segment_scene(
-            points, table_z=trial.table_z, config=config.segmenter, viewpoints=viewpoints
-        )
-    segment_ms = (time.perf_counter() - start) * 1e3
-    labels = segmentation.labels
-    options: list[SegmentOption] = []
-    for k in _segment_order(points, labels, segmentation.n_segments):
-        options.append(_plan_segment(points, labels, k, predictor, config, seed))
-        if not config.plan_all and options[-1].clearance >= config.clearance_cap:
-            break  # clear by the cap: no other segment can rank higher on clearance
-    graspable = [i for i, o in enumerate(options) if o.grasp is not None]
-    chosen = min(graspable, key=lambda i: options[i].rank(config.clearance_cap), default=-1)
-    decision_ms = (time.perf_counter() - start) * 1e3
-    decision_cpu_ms = (time.process_time() - cpu_start) * 1e3
-    why = _why(options, chosen)
-    timings = {
-        "render_ms": render_ms,
-        "segment_ms": segment_ms,
-        "plan_ms": decision_ms - segment_ms,
-        "decision_ms": decision_ms,
-        "decision_cpu_ms": decision_cpu_ms,
-    }
-    return Decision(points, labels, options, chosen, why, timings), ids
-
-
-def _segment_order(points: np.ndarray, labels: np.ndarray, n: int) -> list[int]:
-    """Segments by their highest point, highest first: on a pile the top objects are free."""
-    tops = [float(points[labels == k, 2].max()) for k in range(n)]
-    return sorted(range(n), key=lambda k: -tops[k])
-
-
-def _plan_segment(
-    points: np.ndarray,
-    labels: np.ndarray,
-    segment: int,
-    predictor: Predictor,
-    config: ClutterConfig,
-    seed: int,
-) -> SegmentOption:
-    trial = config.trial
-    inside = labels == segment
-    target = points[inside]
-    top_z = float(target[:, 2].max())
-    n_points = int(inside.sum())
-    try:
-        chain = PipelineConfig(
-            threshold=trial.threshold,
-            planner=trial.planner,
-            gripper=trial.gripper,
-            best_guess_fraction=trial.best_guess_fraction,
-            denoise=trial.denoise,
-        )
-        pipeline = run_pipeline(target, predictor, table_z=trial.table_z, config=chain, seed=seed)
-    except NonFiniteOutputError as error:
-        return SegmentOption(
-            segment=segment,
-            n_points=n_points,
-            top_z=top_z,
-            grasp=None,
-            clearance=-math.inf,
-            reason=str(error),
-            rejected={},
-            source="learned",
-        )
-    if pipeline.plan is None:
-        reason = "no_graspable_part" if pipeline.error is None else pipeline.error.reason
-        return SegmentOption(
-            segment=segment,
-            n_points=n_points,
-            top_z=top_z,
-            grasp=None,
-            clearance=-math.inf,
-            reason=reason,
-            rejected={},
-            source=pipeline.graspable_source,
-            pipeline=pipeline,
-        )
-    # Everything not in this segment and not the table is an obstacle (noise included).
-    others = points[
-        (labels != segment) & (points[:, 2] > trial.table_z + config.segmenter.table_margin)
-    ]
-    obstacles = obstacle_points(others, config.scene_check.cell)
-    choice = choose_clear_of_scene(pipeline.plan, obstacles, config=config.scene_check)
-    planner = trial.planner
-    if (
-        choice.grasp is None
-        and planner.method == "improved"
-        and planner.check_block < planner.n_paths
-    ):
-        # The improved planner checks paths in blocks and stops at the first that passes; all
-        # of those were blocked by the scene: check every path of this object once more.
-        wider = replace(planner, check_block=planner.n_paths)
-        replanned = plan_on_voxels(
-            pipeline.points,
-            pipeline.grid,
-            pipeline.graspable_voxels,
-            table_z=trial.table_z,
-            gripper=trial.gripper,
-            config=wider,
-            seed=seed,
-        )
-        if replanned.attempt.plan is not None:
-            again = choose_clear_of_scene(
-                replanned.attempt.plan, obstacles, config=config.scene_check
-            )
-            again.rejected = choice.rejected + again.rejected
-            choice = again
-    return SegmentOption(
-        segment=segment,
-        n_points=n_points,
-        top_z=top_z,
-        grasp=choice.grasp,
-        clearance=choice.clearance if choice.grasp is not None else -math.inf,
-        reason="" if choice.grasp is not None else "blocked_by_scene",
-        rejected=choice.rejected_counts(),
-        source=pipeline.graspable_source,
-        pipeline=pipeline,
-        choice=choice,
-    )
-
-
-def _why(options: list[SegmentOption], chosen: int) -> str:
-    if chosen < 0:
-        reasons = ", ".join(f"segment {o.segment}: {o.reason}" for o in options)
-        return f"no segment gives a grasp ({reasons or 'nothing seen on the table'})"
-    o = options[chosen]
-    rejected = sum(o.rejected.values())
-    detail = ", ".join(f"{k} {v}" for k, v in o.rejected.items())
-    clearance = "nothing near" if not math.isfinite(o.clearance) else f"{o.clearance * 100:.1f} cm"
-    return (
-        f"segment {o.segment} of {len(options)} ({o.n_points} points, {o.source} part): "
-        f"clearance to the rest of the scene {clearance}; {rejected} path(s) rejected first"
-        + (f" ({detail})" if detail else "")
-    )
 
 
 def _target_of(decision: Decision, ids: np.ndarray, gripper: GripperSpec) -> int:
