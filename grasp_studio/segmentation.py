@@ -52,7 +52,8 @@ class SegmentationConfig:
         boundary_vote: ``"regions"``: share of the cell pairs between two patches that must
             pass the ``"convex"`` test for the two to merge.
         min_boundary: ``"regions"``: fewest touching cell pairs by which two patches merge.
-        small_segment: ``"regions"``: segments of fewer cells join their best neighbour.
+        small_segment: ``"regions"``: segments of fewer cells join the neighbour they touch
+            most.
         min_points: Fewest points a segment keeps; smaller ones are noise.
         table_margin: Points lower than this above the table plane are the table (m).
         workspace: Side of the square around the table centre kept (m); None keeps all.
@@ -67,7 +68,7 @@ class SegmentationConfig:
     small_region: int = 8
     boundary_vote: float = 0.85
     min_boundary: int = 3
-    small_segment: int = 40
+    small_segment: int = 80
     dbscan_eps: float = 0.006
     min_points: int = 30
     table_margin: float = 0.003
@@ -350,17 +351,21 @@ def _boundaries(
     return keys // g.n, keys % g.n, total, joined
 
 
-def _absorb_small(group: np.ndarray, g: CellGraph, small: int) -> np.ndarray:
-    """Groups of fewer than ``small`` cells join the one neighbour they share the most joined
-    cell pairs with (one neighbour only: a small patch between two objects bridges neither)."""
+def _absorb_small(
+    group: np.ndarray, g: CellGraph, small: int, *, joined_only: bool = True
+) -> np.ndarray:
+    """Groups of fewer than ``small`` cells join the one neighbour they share the most cell
+    pairs with (``joined_only``: pairs that pass the ``"convex"`` test; one neighbour only: a
+    small patch between two objects bridges neither)."""
     size = np.bincount(group, minlength=g.n)
-    first, second, _, joined = _boundaries(group, g)
+    first, second, total, joined = _boundaries(group, g)
+    shared = joined if joined_only else total.astype(np.float64)
     own = np.concatenate([first, second])
     other = np.concatenate([second, first])
-    weight = np.concatenate([joined, joined])
+    weight = np.concatenate([shared, shared])
     pick = (size[own] < small) & (weight > 0)
     own, other, weight = own[pick], other[pick], weight[pick]
-    # Per small group its best neighbour: most joined pairs, then the larger, then the lower id.
+    # Per small group its best neighbour: most shared pairs, then the larger, then the lower id.
     order = np.lexsort((other, -size[other], -weight, own))
     own, other = own[order], other[order]
     best = np.r_[True, own[1:] != own[:-1]] if len(own) else np.zeros(0, dtype=bool)
@@ -379,7 +384,9 @@ def _region_clusters(
        them pass the ``"convex"`` test (and at least ``min_boundary`` pairs touch). The vote
        is over the whole boundary, so a few convex-looking pairs along the crease between two
        objects no longer join them, as one chain of pairs does in ``"convex"``.
-    4. Segments of fewer than ``small_segment`` cells join their best neighbour.
+    4. Segments of fewer than ``small_segment`` cells join the neighbour they touch most, by
+       any pairs: a piece of an object behind a concave crease (a handle, a glimpse of a
+       face) would otherwise stand beside its object as an obstacle.
     """
     g = _cell_graph(points, viewpoints, config)
     return merged_regions(g, config)[g.cell_of]
@@ -392,4 +399,4 @@ def merged_regions(g: CellGraph, config: SegmentationConfig) -> np.ndarray:
     first, second, total, joined = _boundaries(region, g)
     merge = (joined >= config.boundary_vote * total) & (total >= config.min_boundary)
     segment = _components(g.n, first[merge], second[merge])[region]
-    return _absorb_small(segment, g, config.small_segment)
+    return _absorb_small(segment, g, config.small_segment, joined_only=False)

@@ -65,17 +65,20 @@ def test_a_boundary_that_is_mostly_convex_merges_two_patches() -> None:
     assert len(set(segment)) == 1
 
 
-def test_a_small_segment_joins_its_best_neighbour() -> None:
-    # A patch of 5 cells touching a 60-cell patch by a crease of 10 pairs, 3 of them convex:
-    # too few to merge by the vote, but a segment of fewer than small_segment cells.
+def test_a_small_segment_joins_the_neighbour_it_touches_most() -> None:
+    # A patch of 5 cells behind a concave crease of 10 pairs (none convex) from a 60-cell
+    # patch, and by 2 pairs from a 50-cell one: too few convex pairs to merge by the vote, but
+    # a segment of fewer than small_segment cells.
     pairs = [(i, j, True, True) for i, j in zip(*_chain(0, 60), strict=True)]
     pairs += [(i, j, True, True) for i, j in zip(*_chain(60, 5), strict=True)]
-    pairs += [(60 + i % 5, i, i < 3, False) for i in range(10)]
-    graph = _graph(pairs, 65)
+    pairs += [(i, j, True, True) for i, j in zip(*_chain(65, 50), strict=True)]
+    pairs += [(60 + i % 5, i, False, False) for i in range(10)]
+    pairs += [(64, 65, False, False), (63, 66, False, False)]
+    graph = _graph(pairs, 115)
     alone = merged_regions(graph, SegmentationConfig(small_region=1, small_segment=1))
-    assert alone[0] != alone[60]
+    assert len({alone[0], alone[60], alone[65]}) == 3
     joined = merged_regions(graph, SegmentationConfig(small_region=1, small_segment=40))
-    assert len(set(joined)) == 1
+    assert joined[60] == joined[0] and joined[65] != joined[0]
 
 
 def test_an_attempt_is_judged_on_the_body_between_the_finger_pads() -> None:
