@@ -7,8 +7,8 @@ clears the rest of the scene (:mod:`~grasp_studio.planner.scene_clearance`). Seg
 planned highest first, those under ``defer_below`` points last; of their grasps the one with
 the most clearance wins, clearances beyond ``clearance_cap`` counting as equal (then the higher
 object wins), so planning stops at the first grasp clear by the cap (``plan_all`` plans every
-segment). Only when no segment gave a grasp are the blocked ones planned again with every path
-checked."""
+segment). Only when no segment gave a grasp are the blocked ones, and those without a feasible
+path, planned again with every path checked."""
 
 from __future__ import annotations
 
@@ -20,12 +20,19 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from grasp_studio.pipeline import PipelineConfig, run_pipeline
-from grasp_studio.planner import choose_clear_of_scene, obstacle_points, plan_on_voxels
+from grasp_studio.planner import (
+    PlannerConfig,
+    choose_clear_of_scene,
+    obstacle_points,
+    plan_on_voxels,
+)
 from grasp_studio.predict import NonFiniteOutputError
 from grasp_studio.segmentation import segment_scene, segments_from_ids
 from grasp_studio.simulation.perception import render_points
 
 BLOCKED = "blocked_by_scene"
+# The segments a decision without a grasp plans once more (_widened).
+RETRIED = (BLOCKED, "no_feasible_path")
 
 if TYPE_CHECKING:
     from grasp_studio.grasp import Grasp
@@ -136,9 +143,10 @@ def decide(
         if not config.plan_all and options[-1].clearance >= config.clearance_cap:
             break  # clear by the cap: no other segment can rank higher on clearance
     if not config.plan_all and all(o.grasp is None for o in options):
-        # No segment gave a grasp: check every path of the blocked ones once more.
+        # No segment gave a grasp: plan the blocked ones and those without a feasible path
+        # once more, every path checked.
         for i, option in enumerate(options):
-            if option.reason == BLOCKED:
+            if option.reason in RETRIED and option.pipeline is not None:
                 options[i] = _widened(option, points, labels, config, seed)
                 if options[i].clearance >= config.clearance_cap:
                     break
@@ -244,13 +252,17 @@ def _widened(
     config: ClutterConfig,
     seed: int,
 ) -> SegmentOption:
-    """A blocked segment planned again with every path checked.
+    """A segment planned again with every path checked and the planner's own drop limit.
 
-    The improved planner checks paths in blocks and stops at the first block that passes;
-    when the scene blocked all of those, the segment's other paths may still clear it.
+    The improved planner checks paths in blocks and stops at the first block that passes, and
+    a round's planner gives up after ``max_dropped`` paths fail its clearance check: when the
+    scene blocked every path checked, or none was feasible, the other paths may still serve.
     """
     planner = config.trial.planner
-    if planner.method != "improved" or planner.check_block >= planner.n_paths:
+    if planner.method == "paper":
+        return option
+    wider = replace(planner, check_block=planner.n_paths, max_dropped=PlannerConfig().max_dropped)
+    if wider == planner:
         return option
     trial, pipeline = config.trial, option.pipeline
     replanned = plan_on_voxels(
@@ -259,14 +271,15 @@ def _widened(
         pipeline.graspable_voxels,
         table_z=trial.table_z,
         gripper=trial.gripper,
-        config=replace(planner, check_block=planner.n_paths),
+        config=wider,
         seed=seed,
     )
     if replanned.attempt.plan is None:
         return option
     obstacles = _obstacles(points, labels, option.segment, config)
     choice = choose_clear_of_scene(replanned.attempt.plan, obstacles, config=config.scene_check)
-    choice.rejected = option.choice.rejected + choice.rejected
+    if option.choice is not None:
+        choice.rejected = option.choice.rejected + choice.rejected
     return replace(
         option,
         grasp=choice.grasp,
