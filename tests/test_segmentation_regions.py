@@ -1,5 +1,5 @@
-"""The ``regions`` clustering's merge rules, the judged target of a clearing attempt, and the
-scene check's order for a learned plan."""
+"""The ``regions`` clustering's merge rules, the order a decision plans segments in, and the
+body a clearing attempt is judged on."""
 
 from __future__ import annotations
 
@@ -109,3 +109,19 @@ def test_an_attempt_is_judged_on_the_body_between_the_finger_pads() -> None:
     above = down.position + np.array([0.0, 0.0, 0.2])
     option.grasp = Grasp(above, down.approach, down.closing, 0.05)
     assert _target_of(decision, ids, FRANKA_LIKE) == 7
+
+
+def test_segments_are_planned_highest_first_and_small_ones_last() -> None:
+    from grasp_studio.simulation.clutter_decision import _segment_order
+
+    rng = np.random.default_rng(1)
+    # Segment 0: 400 points up to 5 cm; 1: 100 points up to 12 cm; 2: 300 points up to 9 cm.
+    tops = (0.05, 0.12, 0.09)
+    counts = (400, 100, 300)
+    boxes = zip(tops, counts, strict=True)
+    points = np.concatenate([rng.uniform([0, 0, 0], [0.05, 0.05, t], (n, 3)) for t, n in boxes])
+    for k, top in enumerate(tops):
+        points[sum(counts[:k]), 2] = top
+    labels = np.repeat([0, 1, 2], counts)
+    assert _segment_order(points, labels, 3, defer_below=0) == [1, 2, 0]
+    assert _segment_order(points, labels, 3, defer_below=150) == [2, 0, 1]
