@@ -35,7 +35,7 @@ from grasp_studio.segmentation import (
     above_table,
     segment_scene,
 )
-from grasp_studio.simulation import ClutterConfig, SceneConfig, build_scene
+from grasp_studio.simulation import ClutterConfig, SceneConfig
 from grasp_studio.simulation.clutter_round import SceneWorld
 from grasp_studio.simulation.perception import render_points
 
@@ -83,14 +83,7 @@ def main() -> None:
     for seed in range(args.seed, args.seed + args.scenes):
         world = SceneWorld(config.trial)
         try:
-            build_scene(
-                world.client,
-                objects,
-                seed=seed,
-                config=config.scene,
-                physics=config.trial.physics,
-                table_z=config.trial.table_z,
-            )
+            world.build(objects, seed=seed, config=config.scene)
             points, ids, views = render_points(
                 world.client, config.trial.cameras, table_z=config.trial.table_z
             )

@@ -196,6 +196,20 @@ def _plan_segment(
     target = points[inside]
     top_z = float(target[:, 2].max())
     n_points = int(inside.sum())
+
+    def failed(reason: str, source: str, pipeline: Any) -> SegmentOption:
+        return SegmentOption(
+            segment=segment,
+            n_points=n_points,
+            top_z=top_z,
+            grasp=None,
+            clearance=-math.inf,
+            reason=reason,
+            rejected={},
+            source=source,
+            pipeline=pipeline,
+        )
+
     try:
         chain = PipelineConfig(
             threshold=trial.threshold,
@@ -206,29 +220,10 @@ def _plan_segment(
         )
         pipeline = run_pipeline(target, predictor, table_z=trial.table_z, config=chain, seed=seed)
     except NonFiniteOutputError as error:
-        return SegmentOption(
-            segment=segment,
-            n_points=n_points,
-            top_z=top_z,
-            grasp=None,
-            clearance=-math.inf,
-            reason=str(error),
-            rejected={},
-            source="learned",
-        )
+        return failed(str(error), "learned", None)
     if pipeline.plan is None:
         reason = "no_graspable_part" if pipeline.error is None else pipeline.error.reason
-        return SegmentOption(
-            segment=segment,
-            n_points=n_points,
-            top_z=top_z,
-            grasp=None,
-            clearance=-math.inf,
-            reason=reason,
-            rejected={},
-            source=pipeline.graspable_source,
-            pipeline=pipeline,
-        )
+        return failed(reason, pipeline.graspable_source, pipeline)
     obstacles = _obstacles(points, labels, segment, config)
     choice = choose_clear_of_scene(pipeline.plan, obstacles, config=config.scene_check)
     return SegmentOption(

@@ -10,7 +10,6 @@ import numpy as np
 
 from grasp_studio.simulation.clutter_decision import Decision, decide
 from grasp_studio.simulation.clutter_round import ClutterConfig, SceneWorld
-from grasp_studio.simulation.clutter_scene import build_scene
 
 if TYPE_CHECKING:
     from grasp_studio.objects import GraspObject
@@ -43,15 +42,7 @@ def preview_scene(
     """Build scene ``seed`` and make its first decision, executing nothing."""
     world = SceneWorld(config.trial)
     try:
-        scene = build_scene(
-            world.client,
-            objects,
-            seed=seed,
-            config=config.scene,
-            physics=config.trial.physics,
-            table_z=config.trial.table_z,
-        )
-        world.scene = scene
+        scene = world.build(objects, seed=seed, config=config.scene)
         decision, _ = decide(world, predictor, config, seed)
         poses = scene.poses(world.client)
     finally:

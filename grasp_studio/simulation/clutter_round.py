@@ -184,6 +184,27 @@ class SceneWorld(World):
         self.all_bodies: list[int] = []
         self.scene_poses: list[np.ndarray] = []
 
+    def build(
+        self,
+        objects: list[GraspObject],
+        *,
+        seed: int,
+        config: SceneConfig,
+        collision_cache: dict[str, CollisionModel] | None = None,
+    ) -> ClutterScene:
+        """Build scene ``seed`` in this world, on the trial's table and physics, and hold it."""
+        self.scene = build_scene(
+            self.client,
+            objects,
+            seed=seed,
+            config=config,
+            physics=self.config.physics,
+            table_z=self.config.table_z,
+            collision_cache=collision_cache,
+        )
+        self.all_bodies = self.scene.body_ids()
+        return self.scene
+
     def _record(self) -> None:
         gripper = self.gripper
         poses = np.full((len(self.all_bodies), 7), np.nan)
@@ -253,17 +274,9 @@ def run_round(
     world = SceneWorld(trial)
     shake_rng = np.random.default_rng(np.random.SeedSequence([seed, 32]))
     try:
-        scene = build_scene(
-            world.client,
-            objects,
-            seed=seed,
-            config=config.scene,
-            physics=trial.physics,
-            table_z=trial.table_z,
-            collision_cache=collision_cache,
+        scene = world.build(
+            objects, seed=seed, config=config.scene, collision_cache=collision_cache
         )
-        world.scene = scene
-        world.all_bodies = scene.body_ids()
         placed = list(scene.objects)
         names = {o.body.body_id: o.obj.name for o in placed}
         attempts: list[Attempt] = []
